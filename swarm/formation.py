@@ -1,0 +1,223 @@
+"""Formation geometry of Fang & Xie, Sec. II-A: displacement constraints and follower matrices.
+
+Pure numerics (numpy/scipy). Notation follows the paper:
+
+* ``e_ij = r_i - r_j`` and a follower's displacement constraint ``sum_j w_ij e_ij = 0``
+  (eq. ``root``), its weights from the null space of ``[e_ij ...]`` (eq. ``element``);
+* the follower matrix ``Omega_f`` (n_f x n, eq. ``zer``) and its blocks
+  ``Omega_fl``/``Omega_ff`` (eq. ``aef``);
+* ``Omega_bar = Omega_ff^-1 Omega_f`` (eq. ``zero1``) and
+  ``Omega_hat = Omega_ff^T Omega_f`` (eq. ``zero2``).
+
+Weight rule when a follower has more neighbours than it needs (null space of
+dimension > 1): the weight vector is the orthogonal projection of the all-ones vector
+onto the null space, normalised to unit norm. Among unit weight vectors this one has the
+largest diagonal entry ``sum_j w_ij`` of ``Omega_ff``, which pushes the matrix towards
+diagonal dominance (good conditioning), and it does not depend on the basis the SVD
+returns, so the choice is deterministic. With an exactly one-dimensional null space it is
+the unique weight vector up to scale. Every row is scaled to unit norm with a positive
+diagonal entry; ``Omega_bar`` does not depend on that scale.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["FormationError", "FollowerMatrix", "follower_matrix", "displacement_weights",
+           "follower_shape"]
+
+_TOL = 1e-9
+
+
+class FormationError(ValueError):
+    """A nominal formation, its graph or its leader set is unusable; the message says why."""
+
+
+def _null_space(mat: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
+    """Orthonormal basis (k x r) of the null space of ``mat`` (d x k)."""
+    _, s, vt = np.linalg.svd(mat)
+    scale = max(s[0] if s.size else 0.0, 1.0)
+    rank = int(np.sum(s > rtol * scale))
+    return vt[rank:].T
+
+
+def displacement_weights(nominal: np.ndarray, i: int, neighbors: Sequence[int]) -> np.ndarray:
+    """Weights ``w_ij`` of follower ``i`` over ``neighbors`` with ``sum_j w_ij e_ij = 0``.
+
+    Solves eq. (element): the weight vector lies in the null space of ``[e_ij e_ik ...]``
+    (d x k). Covers the paper's cases (i)-(iii) (four non-coplanar, three coplanar or two
+    colinear neighbours in 3-D) and larger neighbour sets with the rule in the module doc.
+    Returns a unit vector with ``sum(w) > 0`` where possible.
+    """
+    r = np.asarray(nominal, dtype=float)
+    nb = list(neighbors)
+    e = (r[i][:, None] - r[nb].T)  # (d, k): columns e_ij
+    basis = _null_space(e)
+    if basis.shape[1] == 0:
+        raise FormationError(
+            f"follower {i}: neighbours {nb} admit no nonzero weight vector (their displacements "
+            f"e_ij are linearly independent); add a neighbour, or pick neighbours that are "
+            f"coplanar/colinear with agent {i}")
+    ones = np.ones(len(nb))
+    w = basis @ (basis.T @ ones)
+    if np.linalg.norm(w) < 1e-9:  # every weight vector sums to zero: take the first basis vector
+        w = basis[:, 0]
+    w = w / np.linalg.norm(w)
+    if w.sum() < 0 or (abs(w.sum()) < 1e-12 and w[np.argmax(np.abs(w))] < 0):
+        w = -w
+    return w
+
+
+@dataclass(frozen=True)
+class FollowerMatrix:
+    """Follower matrix of a nominal formation and the matrices derived from it.
+
+    Columns follow the agents' order in ``nominal``; rows follow the followers in increasing
+    index. ``omega_fl`` has the leaders' columns (in ``leaders`` order, increasing),
+    ``omega_ff`` the followers' columns.
+    """
+
+    nominal: np.ndarray              # (n, d) nominal configuration r
+    leaders: tuple[int, ...]         # leader indices, increasing
+    followers: tuple[int, ...]       # follower indices, increasing
+    neighbors: Mapping[int, tuple[int, ...]]
+    weights: Mapping[int, np.ndarray]  # follower -> w_ij over its neighbours
+    omega_f: np.ndarray              # (n_f, n), eq. (zer)
+    omega_fl: np.ndarray             # (n_f, n_l)
+    omega_ff: np.ndarray             # (n_f, n_f)
+    localizable: bool
+    condition: float                 # 2-norm condition number of omega_ff (inf if singular)
+    omega_bar: np.ndarray | None = field(default=None)  # (n_f, n), eq. (zero1)
+    omega_hat: np.ndarray | None = field(default=None)  # (n_f, n), eq. (zero2)
+
+    @property
+    def n(self) -> int:
+        return self.nominal.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.nominal.shape[1]
+
+    @property
+    def sigma_matrix(self) -> np.ndarray:
+        """``Omega_ff^-1 Omega_fl`` (n_f x n_l); its entries are the paper's sigma_ij."""
+        return np.linalg.solve(self.omega_ff, self.omega_fl)
+
+    def require_localizable(self) -> None:
+        """Raise FormationError naming the undetermined followers if Omega_ff is singular."""
+        if self.localizable:
+            return
+        basis = _null_space(self.omega_ff, rtol=1e-8)
+        if basis.shape[1] == 0:  # numerically nonsingular but badly conditioned
+            bad = list(self.followers)
+        else:
+            mask = np.abs(basis).max(axis=1) > 1e-6
+            bad = [self.followers[k] for k in np.flatnonzero(mask)]
+        raise FormationError(
+            f"formation is not localizable: Omega_ff is singular (condition {self.condition:.3g}); "
+            f"followers {bad} are left undetermined by the leaders; give them neighbours that "
+            f"tie them to the leaders, or add leaders")
+
+
+def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
+                    leaders: Sequence[int],
+                    weights: Mapping[int, Sequence[float]] | None = None) -> FollowerMatrix:
+    """Build the follower matrix of the nominal formation ``(G, r)``.
+
+    Args:
+        nominal: (n, d) nominal positions r, d = 2 or 3.
+        neighbors: follower index -> its neighbour indices N_i.
+        leaders: the leader indices (at least d + 1, affinely spanning R^d).
+        weights: optional follower -> w_ij (same order as its neighbours), e.g. the paper's;
+            they are checked against eq. (root). Missing followers get computed weights.
+
+    Raises:
+        FormationError: collocated agents, unknown or repeated indices, a follower without
+            neighbours or without a weight vector, too few or degenerate leaders. A singular
+            ``Omega_ff`` is reported through ``localizable``; call ``require_localizable``.
+    """
+    r = np.asarray(nominal, dtype=float)
+    if r.ndim != 2 or r.shape[1] not in (2, 3) or r.shape[0] < 2:
+        raise FormationError(f"nominal formation must be an (n, 2) or (n, 3) array, got shape {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise FormationError("nominal formation has non-finite coordinates")
+    n, d = r.shape
+    diff = np.linalg.norm(r[:, None, :] - r[None, :, :], axis=-1)
+    iu = np.triu_indices(n, 1)
+    close = np.flatnonzero(diff[iu] < 1e-9 * max(1.0, float(np.abs(r).max())))
+    if close.size:
+        a, b = iu[0][close[0]], iu[1][close[0]]
+        raise FormationError(f"agents {a} and {b} are collocated at {r[a].tolist()} (Assumption 1)")
+
+    def _check_index(k, what):
+        if not isinstance(k, (int, np.integer)) or not 0 <= int(k) < n:
+            raise FormationError(f"{what}: unknown agent index {k!r} (agents are 0..{n - 1})")
+        return int(k)
+
+    lead = sorted({_check_index(k, "leaders") for k in leaders})
+    if len(lead) != len(list(leaders)):
+        raise FormationError(f"leaders: repeated index in {list(leaders)}")
+    if len(lead) < d + 1:
+        raise FormationError(f"leaders: {len(lead)} leaders {lead}, but {d + 1} are needed in {d}-D "
+                             f"(Remark 2); add leaders")
+    span = np.linalg.matrix_rank(r[lead[1:]] - r[lead[0]], tol=1e-9 * max(1.0, float(np.abs(r).max())))
+    if span < d:
+        raise FormationError(f"leaders {lead} do not affinely span R^{d} (they are "
+                             f"{'colinear' if span == 1 else 'coplanar'}); choose leaders that do")
+    follow = [k for k in range(n) if k not in lead]
+    nb_map = {_check_index(k, "neighbors"): v for k, v in neighbors.items()}
+    for i in nb_map:
+        if i in lead:
+            raise FormationError(f"neighbors: agent {i} is a leader; only followers have displacement constraints")
+    nb_clean: dict[int, tuple[int, ...]] = {}
+    for i in follow:
+        raw = list(nb_map.get(i, ()))
+        if not raw:
+            raise FormationError(f"follower {i} has no neighbours; give it at least 2")
+        nb = [_check_index(j, f"neighbors of follower {i}") for j in raw]
+        if i in nb:
+            raise FormationError(f"follower {i} lists itself as a neighbour")
+        if len(set(nb)) != len(nb):
+            raise FormationError(f"follower {i}: repeated neighbour in {nb}")
+        nb_clean[i] = tuple(nb)
+
+    w_all: dict[int, np.ndarray] = {}
+    omega_f = np.zeros((len(follow), n))
+    for row, i in enumerate(follow):
+        nb = nb_clean[i]
+        if weights is not None and i in weights:
+            w = np.asarray(weights[i], dtype=float)
+            if w.shape != (len(nb),):
+                raise FormationError(f"weights of follower {i}: expected {len(nb)} values, got {w.shape}")
+            resid = np.linalg.norm((r[i][:, None] - r[list(nb)].T) @ w)
+            if not np.any(w != 0) or resid > 1e-8 * max(1.0, np.abs(w).sum() * np.abs(r).max()):
+                raise FormationError(f"weights of follower {i} violate the displacement constraint "
+                                     f"sum_j w_ij e_ij = 0 (residual {resid:.3g})")
+        else:
+            w = displacement_weights(r, i, nb)
+        w_all[i] = w
+        omega_f[row, list(nb)] = -w
+        omega_f[row, i] = w.sum()
+
+    omega_fl = omega_f[:, lead]
+    omega_ff = omega_f[:, follow]
+    s = np.linalg.svd(omega_ff, compute_uv=False)
+    cond = float(s[0] / s[-1]) if s[-1] > 1e-12 * max(s[0], 1e-300) else float("inf")
+    localizable = bool(np.isfinite(cond) and cond < 1e12)
+    bar = hat = None
+    if localizable:
+        bar = np.linalg.solve(omega_ff, omega_f)
+        bar[:, follow] = np.eye(len(follow))  # exact identity block (eq. zero1)
+        hat = omega_ff.T @ omega_f
+    return FollowerMatrix(nominal=r, leaders=tuple(lead), followers=tuple(follow),
+                          neighbors=nb_clean, weights=w_all, omega_f=omega_f, omega_fl=omega_fl,
+                          omega_ff=omega_ff, localizable=localizable, condition=cond,
+                          omega_bar=bar, omega_hat=hat)
+
+
+def follower_shape(fm: FollowerMatrix, g_l: np.ndarray) -> np.ndarray:
+    """Followers' shape ``g_f = -(Omega_ff^-1 Omega_fl (x) I) g_l`` (eq. vcon1), g_l: (..., n_l, d)."""
+    return -np.einsum("fl,...ld->...fd", fm.sigma_matrix, np.asarray(g_l, dtype=float))

@@ -1,0 +1,394 @@
+"""Scenario files (TOML) -> frozen dataclasses, validated before anything runs.
+
+Every error is a :class:`ScenarioError` whose message reads ``FILE: key: reason``.
+Built-in scenarios live in ``assets/scenarios/NAME.toml``; a path to a ``.toml`` file works
+wherever a name does. The keys are documented in the README and in ``paper.toml``.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .dynamics import Integrator
+from .formation import FormationError, FollowerMatrix, follower_matrix
+from .maneuver import (Keyframe, ManeuverError, Schedule, rotation_from_axis_angle,
+                       rotation_from_rpy)
+
+__all__ = ["ScenarioError", "Scenario", "Wall", "Opening", "load", "builtin_names",
+           "resolve", "ASSETS"]
+
+ASSETS = Path(__file__).resolve().parent.parent / "assets"
+SCENARIO_DIR = ASSETS / "scenarios"
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed; the message is ``FILE: key: reason``."""
+
+
+@dataclass(frozen=True)
+class Opening:
+    name: str
+    y: float            # m, centre in the wall plane (world frame, after altitude offset)
+    z: float            # m
+    width: float        # m, along the wall before rotation
+    height: float       # m
+    angle_deg: float    # rotation in the wall plane (about the corridor axis x)
+
+
+@dataclass(frozen=True)
+class Wall:
+    name: str
+    x: float            # m, wall plane position along the corridor
+    thickness: float    # m
+    openings: tuple[Opening, ...]
+
+
+@dataclass(frozen=True)
+class Corridor:
+    width: float        # m (y from -width/2 to width/2)
+    height: float       # m
+    x_min: float        # m
+    x_max: float        # m
+    ceiling: bool
+    walls: tuple[Wall, ...]
+
+
+@dataclass(frozen=True)
+class Rates:
+    physics_dt: float = 0.002   # s
+    planner_dt: float = 0.004   # s
+    tracker_dt: float = 0.002   # s
+
+
+@dataclass(frozen=True)
+class Success:
+    max_tracking_error: float = 0.5   # m, drone versus its planner reference
+    planner_error: float = 1e-3       # m, planner-only: final leader/follower error
+
+
+@dataclass(frozen=True)
+class GainSpec:
+    poles: tuple[float, ...] | None   # None = default
+    decay: float
+    c1: float | None
+    c2: float | None
+    zeta: float
+    boundary_layer: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    path: Path
+    seed: int
+    t_start: float              # s, paper time at which the run starts
+    duration: float             # s
+    formation: FollowerMatrix
+    agent: Integrator
+    law: str
+    gains: GainSpec
+    schedule: Schedule
+    initial_error: float        # m, random offset of the planner agents' initial positions
+    length_scale: float         # m per paper unit
+    altitude: float             # m, z offset of the paper's origin
+    start: str                  # "hover" or "ground"
+    takeoff_time: float         # s before t_start spent climbing (ground start)
+    drone: Path
+    corridor: Corridor | None
+    rates: Rates
+    success: Success
+    noise: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+def builtin_names() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def resolve(name_or_path: str | None) -> Path:
+    if name_or_path is None:
+        name_or_path = "paper"
+    p = Path(name_or_path)
+    if p.suffix == ".toml":
+        if not p.is_file():
+            raise ScenarioError(f"{p}: no such scenario file")
+        return p
+    cand = SCENARIO_DIR / f"{name_or_path}.toml"
+    if not cand.is_file():
+        raise ScenarioError(f"{name_or_path}: unknown scenario; built-in ones are "
+                            f"{', '.join(builtin_names())}, or give a path to a .toml file")
+    return cand
+
+
+class _Reader:
+    """Typed access to a TOML table that reports ``FILE: key: reason`` and unknown keys."""
+
+    def __init__(self, file: str, table: dict, prefix: str = ""):
+        self.file, self.table, self.prefix, self.used = file, table, prefix, set()
+
+    def err(self, key: str, reason: str) -> ScenarioError:
+        return ScenarioError(f"{self.file}: {self.prefix}{key}: {reason}")
+
+    def get(self, key, kind, default=..., *, check=None):
+        self.used.add(key)
+        if key not in self.table:
+            if default is ...:
+                raise self.err(key, "missing")
+            return default
+        val = self.table[key]
+        if kind is float and isinstance(val, int) and not isinstance(val, bool):
+            val = float(val)
+        if kind is not None and not isinstance(val, kind) or isinstance(val, bool) and kind is not bool:
+            raise self.err(key, f"expected {getattr(kind, '__name__', kind)}, got {type(val).__name__} {val!r}")
+        if check is not None:
+            msg = check(val)
+            if msg:
+                raise self.err(key, msg)
+        return val
+
+    def array(self, key, shape, default=...):
+        self.used.add(key)
+        if key not in self.table:
+            if default is ...:
+                raise self.err(key, "missing")
+            return default
+        try:
+            arr = np.asarray(self.table[key], dtype=float)
+        except (TypeError, ValueError):
+            raise self.err(key, "expected an array of numbers") from None
+        ok = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape))
+        if not ok:
+            want = "x".join("N" if s is None else str(s) for s in shape)
+            raise self.err(key, f"expected shape {want}, got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise self.err(key, "non-finite value")
+        return arr
+
+    def sub(self, key, required=False) -> "_Reader":
+        self.used.add(key)
+        t = self.table.get(key, None)
+        if t is None:
+            if required:
+                raise self.err(key, "missing table")
+            t = {}
+        if not isinstance(t, dict):
+            raise self.err(key, "expected a table")
+        return _Reader(self.file, t, f"{self.prefix}{key}.")
+
+    def finish(self):
+        unknown = sorted(set(self.table) - self.used)
+        if unknown:
+            raise self.err(unknown[0], "unknown key")
+
+
+def _positive(v):
+    return None if v > 0 else "must be positive"
+
+
+def load(name_or_path: str | None = None) -> Scenario:
+    """Load and validate a scenario by built-in name or path."""
+    path = resolve(name_or_path)
+    file = str(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{file}: not valid TOML ({exc})") from None
+    root = _Reader(file, data)
+    name = root.get("name", str, path.stem)
+    desc = root.get("description", str, "")
+    seed = root.get("seed", int, 0)
+    t_start = root.get("t_start", float, 0.0)
+    duration = root.get("duration", float, check=_positive)
+    noise = root.get("noise", float, 0.0, check=lambda v: None if v >= 0 else "must be >= 0")
+
+    fr = root.sub("formation", required=True)
+    nominal = fr.array("nominal", (None, 3))
+    leaders = fr.get("leaders", list)
+    nb_raw = fr.get("neighbors", dict)
+    w_raw = fr.get("weights", dict, {})
+
+    def _int_keys(tab, key):
+        out = {}
+        for k, v in tab.items():
+            try:
+                out[int(k)] = v
+            except ValueError:
+                raise fr.err(f"{key}.{k}", "keys must be agent indices") from None
+        return out
+
+    try:
+        fm = follower_matrix(nominal, _int_keys(nb_raw, "neighbors"), leaders,
+                             weights=_int_keys(w_raw, "weights") or None)
+        fm.require_localizable()
+    except FormationError as exc:
+        raise fr.err("neighbors", str(exc)) from None
+    fr.finish()
+
+    dy = root.sub("dynamics", required=True)
+    m = dy.get("order", int, check=lambda v: None if 1 <= v <= 8 else "must be between 1 and 8")
+    if "C" in dy.table:
+        agent = Integrator(m=m, C=dy.array("C", (None, 3 * m)))
+    else:
+        agent = Integrator.positions(m)
+    from .planner import LAWS
+    law = dy.get("law", str, "follower1",
+                 check=lambda v: None if v in LAWS else f"unknown law {v!r}; choose one of {', '.join(LAWS)}")
+    initial_error = dy.get("initial_error", float, 0.0)
+    dy.finish()
+
+    gn = root.sub("gains")
+
+    def _auto(key, kind):
+        v = gn.table.get(key, "auto")
+        gn.used.add(key)
+        if v == "auto":
+            return None
+        if kind is float and isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0:
+            return float(v)
+        if kind is tuple and isinstance(v, list):
+            arr = gn.array(key, (m,))
+            if np.any(arr >= 0):
+                raise gn.err(key, "poles must be negative")
+            return tuple(arr.tolist())
+        raise gn.err(key, f"expected \"auto\" or a positive number, got {v!r}")
+
+    gains = GainSpec(poles=_auto("poles", tuple), decay=gn.get("decay", float, 1.0, check=_positive),
+                     c1=_auto("c1", float), c2=_auto("c2", float),
+                     zeta=gn.get("zeta", float, 1.0, check=_positive),
+                     boundary_layer=gn.get("boundary_layer", float, 0.0))
+    gn.finish()
+
+    mv = root.sub("maneuver", required=True)
+    b0 = mv.array("start_translation", (3,), np.zeros(3))
+    smooth = mv.get("smoothness", int, max(m, 1), check=lambda v: None if v >= m else f"must be >= order {m}")
+    kraw = mv.get("keyframe", list)
+    keys = []
+    nl = len(fm.leaders)
+    last_shape = nominal[list(fm.leaders)]
+    last_vel = np.zeros(3)
+    last_t = None
+    for idx, kt in enumerate(kraw):
+        if not isinstance(kt, dict):
+            raise mv.err(f"keyframe[{idx}]", "expected a table")
+        kr = _Reader(file, kt, f"maneuver.keyframe[{idx}].")
+        t = kr.get("t", float)
+        if last_t is not None and not t > last_t:
+            raise kr.err("t", f"times out of order ({t} after {last_t})")
+        last_t = t
+        scale = kr.get("scale", float, keys[-1].scale if keys else 1.0, check=_positive)
+        if "rpy_deg" in kt and "axis_angle_deg" in kt:
+            raise kr.err("rpy_deg", "give either rpy_deg or axis_angle_deg, not both")
+        if "rpy_deg" in kt:
+            rot = rotation_from_rpy(*kr.array("rpy_deg", (3,)))
+        elif "axis_angle_deg" in kt:
+            aa = kr.array("axis_angle_deg", (4,))
+            if np.linalg.norm(aa[:3]) < 1e-12:
+                raise kr.err("axis_angle_deg", "axis must be nonzero")
+            rot = rotation_from_axis_angle(aa[:3], np.radians(aa[3]))
+        else:
+            rot = keys[-1].rotation if keys else np.eye(3)
+        vel = kr.array("velocity", (3,), last_vel)
+        if "shape" in kt and kt["shape"] == "nominal":
+            kr.used.add("shape")
+            shape = nominal[list(fm.leaders)]
+        else:
+            shape = kr.array("shape", (nl, 3), last_shape)
+        kr.finish()
+        last_shape, last_vel = shape, vel
+        keys.append(Keyframe(t=t, scale=scale, rotation=rot, velocity=vel, shape=shape))
+    if not keys:
+        raise mv.err("keyframe", "at least one keyframe is needed")
+    try:
+        schedule = Schedule(keys, b0, smoothness=smooth)
+    except ManeuverError as exc:
+        raise mv.err("keyframe", str(exc)) from None
+    mv.finish()
+
+    wd = root.sub("world")
+    length_scale = wd.get("length_scale", float, 1.0, check=_positive)
+    altitude = wd.get("altitude", float, 0.0)
+    start = wd.get("start", str, "hover", check=lambda v: None if v in ("hover", "ground") else "must be \"hover\" or \"ground\"")
+    takeoff = wd.get("takeoff_time", float, 0.0, check=lambda v: None if v >= 0 else "must be >= 0")
+    drone = wd.get("drone", str, "quadrotor.xml")
+    drone_path = Path(drone) if Path(drone).is_absolute() else (ASSETS / drone)
+    if not drone_path.is_file():
+        alt = (path.parent / drone)
+        if alt.is_file():
+            drone_path = alt
+        else:
+            raise wd.err("drone", f"no such file {drone}")
+    corridor = None
+    if "corridor" in wd.table:
+        corridor = _corridor(wd.sub("corridor"), file)
+    wd.finish()
+
+    rt = root.sub("rates")
+    rates = Rates(physics_dt=rt.get("physics_dt", float, 0.002, check=_positive),
+                  planner_dt=rt.get("planner_dt", float, 0.004, check=_positive),
+                  tracker_dt=rt.get("tracker_dt", float, 0.002, check=_positive))
+    for key in ("planner_dt", "tracker_dt"):
+        ratio = getattr(rates, key) / rates.physics_dt
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise rt.err(key, f"must be a whole multiple of physics_dt ({rates.physics_dt})")
+    rt.finish()
+    sc = root.sub("success")
+    success = Success(max_tracking_error=sc.get("max_tracking_error", float, 0.5, check=_positive),
+                      planner_error=sc.get("planner_error", float, 1e-3, check=_positive))
+    sc.finish()
+    root.finish()
+    return Scenario(name=name, description=desc, path=path, seed=seed, t_start=t_start,
+                    duration=duration, formation=fm, agent=agent, law=law, gains=gains,
+                    schedule=schedule, initial_error=initial_error, length_scale=length_scale,
+                    altitude=altitude, start=start, takeoff_time=takeoff, drone=drone_path,
+                    corridor=corridor, rates=rates, success=success, noise=noise)
+
+
+def _corridor(cr: _Reader, file: str) -> Corridor:
+    width = cr.get("width", float, check=_positive)
+    height = cr.get("height", float, check=_positive)
+    x_min = cr.get("x_min", float)
+    x_max = cr.get("x_max", float)
+    if not x_max > x_min:
+        raise cr.err("x_max", "must be greater than x_min")
+    ceiling = cr.get("ceiling", bool, True)
+    walls = []
+    names = set()
+    for wi, wt in enumerate(cr.get("wall", list, [])):
+        wr = _Reader(file, wt, f"world.corridor.wall[{wi}].")
+        wname = wr.get("name", str, f"wall{wi}")
+        x = wr.get("x", float)
+        if not x_min < x < x_max:
+            raise wr.err("x", f"wall at x={x} is outside the corridor [{x_min}, {x_max}]")
+        th = wr.get("thickness", float, 0.2, check=_positive)
+        ops = []
+        for oi, ot in enumerate(wr.get("opening", list, [])):
+            orr = _Reader(file, ot, f"world.corridor.wall[{wi}].opening[{oi}].")
+            op = Opening(name=orr.get("name", str, f"{wname}-opening{oi}"),
+                         y=orr.get("y", float, 0.0), z=orr.get("z", float),
+                         width=orr.get("width", float, check=_positive),
+                         height=orr.get("height", float, check=_positive),
+                         angle_deg=orr.get("angle_deg", float, 0.0))
+            orr.finish()
+            # every corner of the (rotated) opening must lie inside the wall
+            c, s = np.cos(np.radians(op.angle_deg)), np.sin(np.radians(op.angle_deg))
+            corners = [(op.y + c * dy - s * dz, op.z + s * dy + c * dz)
+                       for dy in (-op.width / 2, op.width / 2) for dz in (-op.height / 2, op.height / 2)]
+            for yy, zz in corners:
+                if not (-width / 2 < yy < width / 2 and 0 < zz < height):
+                    raise orr.err("width", f"opening {op.name!r} reaches outside its wall "
+                                           f"(corner at y={yy:.2f}, z={zz:.2f}; wall spans y in "
+                                           f"[{-width / 2}, {width / 2}], z in [0, {height}])")
+            if op.name in names:
+                raise orr.err("name", f"duplicate opening name {op.name!r}")
+            names.add(op.name)
+            ops.append(op)
+        wr.finish()
+        walls.append(Wall(name=wname, x=x, thickness=th, openings=tuple(ops)))
+    cr.finish()
+    return Corridor(width=width, height=height, x_min=x_min, x_max=x_max, ceiling=ceiling,
+                    walls=tuple(walls))

@@ -187,8 +187,8 @@ def design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, *, 
     margins = {
         "A^T H + H A - 2 C^T C": float(np.max(np.linalg.eigvalsh(A.T @ H + H @ A - 2 * C.T @ C))),
         "A P + P A^T - 2 B B^T": float(np.max(np.linalg.eigvalsh(A @ P_ + P_ @ A.T - 2 * B @ B.T))),
-        "H": float(-np.min(np.linalg.eigvalsh(H))),
-        "P": float(-np.min(np.linalg.eigvalsh(P_))),
+        "-H": float(-np.min(np.linalg.eigvalsh(H))),
+        "-P": float(-np.min(np.linalg.eigvalsh(P_))),
     }
     for name, val in margins.items():
         if not val < -lmi_margin:

@@ -160,6 +160,7 @@ class Schedule:
             if not k.scale > 0:
                 raise ManeuverError(f"keyframe at t={k.t}: scale must be positive, got {k.scale}")
         self.keyframes = list(keyframes)
+        self.start_translation = np.asarray(start_translation, dtype=float)
         self.smoothness = int(smoothness)
         self.n_leaders = n_l
         self._s = smoothstep(self.smoothness)
@@ -173,6 +174,9 @@ class Schedule:
         self._b = np.array(b)
         # relative rotations between consecutive keys (axis, angle)
         self._rel = [_log_so3(k0.rotation.T @ k1.rotation) for k0, k1 in zip(keyframes, keyframes[1:])]
+
+    def with_smoothness(self, smoothness: int) -> "Schedule":
+        return Schedule(self.keyframes, self.start_translation, smoothness)
 
     @property
     def t_start(self) -> float:

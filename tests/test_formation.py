@@ -1,0 +1,150 @@
+"""Formation geometry against the paper's numbers, invariances, and bad input."""
+
+from fractions import Fraction
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from numpy.testing import assert_allclose
+
+from swarm.formation import FormationError, follower_matrix, follower_shape
+from conftest import PAPER_NB, PAPER_OFF, PAPER_OFL, PAPER_R, PAPER_W
+
+
+def _same_up_to_row_scale(a, b):
+    for ra, rb in zip(a, b):
+        k = np.argmax(np.abs(rb))
+        assert_allclose(ra * (rb[k] / ra[k]), rb, atol=1e-12)
+
+
+def test_paper_omega_up_to_row_scale(paper_fm):
+    _same_up_to_row_scale(paper_fm.omega_fl, PAPER_OFL)
+    _same_up_to_row_scale(np.hstack([paper_fm.omega_fl, paper_fm.omega_ff]), np.hstack([PAPER_OFL, PAPER_OFF]))
+    assert paper_fm.localizable
+
+
+def test_paper_omega_bar_exact(paper_fm):
+    paper_bar = np.linalg.solve(PAPER_OFF, np.hstack([PAPER_OFL, PAPER_OFF]))
+    assert_allclose(paper_fm.omega_bar, paper_bar, atol=1e-12)
+    assert_allclose(paper_fm.omega_bar[:, 4:], np.eye(3), atol=0)
+
+
+def test_paper_omega_hat_with_paper_weights():
+    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
+    simf = np.array([[4, -4, -2, -2, 4, 0, 0], [4, 0, -7, -1, 0, 5, -1], [0, 0, 1, -1, 0, -1, 1]], float)
+    assert_allclose(fm.omega_fl, PAPER_OFL, atol=0)
+    assert_allclose(fm.omega_ff, PAPER_OFF, atol=0)
+    assert_allclose(fm.omega_hat, simf, atol=1e-12)  # eq. (simf)
+
+
+def test_paper_follower_shapes(paper_fm):
+    g_l1 = np.array([6, 0, -2, 0, 0, -2, 0, 6, -2, 0, -6, -2], float).reshape(4, 3)  # eq. (po1)
+    assert_allclose(follower_shape(paper_fm, g_l1).ravel(), [-6, 0, -2, -6, 6, -2, -6, -6, -2], atol=1e-12)  # eq. (po2)
+    g_l2 = np.array([6, 0, -2, 3, 0, -2, 0, 0, -2, -2, 0, -2], float).reshape(4, 3)
+    assert_allclose(follower_shape(paper_fm, g_l2).ravel(), [-4, 0, -2, -7, 0, -2, -9, 0, -2], atol=1e-12)
+    assert_allclose(follower_shape(paper_fm, PAPER_R[:4]), PAPER_R[4:], atol=1e-12)  # r_f from r_l
+
+
+def test_fig_lo_2d_example_fractions():
+    # Fig. (lo): i, j, k leaders; h, m, g followers; eq. (o1)-(o4)
+    r = np.array([[2, 0], [3, 0], [1, 2], [3, 3], [6, 1], [7, 3]], float)
+    nb = {3: [0, 1, 2], 4: [0, 1, 3], 5: [1, 3, 4]}
+    fm = follower_matrix(r, nb, [0, 1, 2])
+    ofl = np.array([[-1, Fraction(5, 6), Fraction(1, 2)], [-1, Fraction(11, 9), 0], [0, -1, 0]], dtype=object).astype(float)
+    off = np.array([[Fraction(-1, 3), 0, 0], [Fraction(1, 9), Fraction(-1, 3), 0],
+                    [Fraction(5, 8), Fraction(3, 2), Fraction(-9, 8)]], dtype=object).astype(float)
+    _same_up_to_row_scale(np.hstack([fm.omega_fl, fm.omega_ff]), np.hstack([ofl, off]))
+    assert fm.localizable
+    assert_allclose(fm.omega_bar, np.linalg.solve(off, np.hstack([ofl, off])), atol=1e-12)
+
+
+# ---------------------------------------------------------------- properties
+@st.composite
+def formations(draw):
+    """Random localizable formations: 4 leaders, followers with 4 generic, 3 coplanar or 2 colinear neighbours."""
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    n_f = draw(st.integers(1, 6))
+    pts = list(rng.normal(size=(4, 3)) * 3)
+    nb = {}
+    for i in range(4, 4 + n_f):
+        kind = draw(st.sampled_from(["generic", "coplanar", "colinear", "extra"]))
+        prev = list(range(len(pts)))
+        if kind == "generic":
+            js = list(rng.choice(prev, 4, replace=False))
+            p = rng.normal(size=3) * 3
+        elif kind == "coplanar":  # i in the plane of 3 neighbours
+            js = list(rng.choice(prev, 3, replace=False))
+            a, b = rng.normal(size=2)
+            p = pts[js[0]] + a * (pts[js[1]] - pts[js[0]]) + b * (pts[js[2]] - pts[js[0]])
+        elif kind == "colinear":  # i on the line through 2 neighbours
+            js = list(rng.choice(prev, 2, replace=False))
+            a = rng.uniform(-2, 3)
+            while abs(a) < 0.1 or abs(a - 1) < 0.1:
+                a = rng.uniform(-2, 3)
+            p = pts[js[0]] + a * (pts[js[1]] - pts[js[0]])
+        else:  # more neighbours than needed
+            js = list(rng.choice(prev, min(len(prev), 5), replace=False))
+            p = rng.normal(size=3) * 3
+        pts.append(p)
+        nb[i] = [int(j) for j in js]
+    return np.array(pts), nb
+
+
+@settings(max_examples=60, deadline=None)
+@given(formations())
+def test_rows_annihilate_nominal(f):
+    r, nb = f
+    fm = follower_matrix(r, nb, [0, 1, 2, 3])
+    assert_allclose(fm.omega_f @ r, 0, atol=1e-9 * np.abs(r).max())
+    assert_allclose(fm.omega_f.sum(axis=1), 0, atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(formations(), st.floats(0.1, 10), st.booleans())
+def test_omega_bar_invariant_to_row_scale(f, scale, flip):
+    r, nb = f
+    fm = follower_matrix(r, nb, [0, 1, 2, 3])
+    if not fm.localizable:
+        return
+    i = fm.followers[0]
+    w = {i: fm.weights[i] * scale * (-1 if flip else 1)}
+    fm2 = follower_matrix(r, nb, [0, 1, 2, 3], weights=w)
+    assert_allclose(fm2.omega_bar, fm.omega_bar, atol=1e-8 * max(1, np.abs(fm.omega_bar).max()))
+
+
+def test_weights_deterministic_with_extra_neighbours():
+    rng = np.random.default_rng(3)
+    r = rng.normal(size=(9, 3))
+    nb = {i: list(range(i)) for i in range(4, 9)}
+    a = follower_matrix(r, nb, [0, 1, 2, 3])
+    b = follower_matrix(r, nb, [0, 1, 2, 3])
+    assert_allclose(a.omega_f, b.omega_f, atol=0)
+    # the rule: the weight vector is the projection of ones onto the null space
+    w = a.weights[6]
+    assert_allclose(np.linalg.norm(w), 1)
+    assert w.sum() > 0
+
+
+# ---------------------------------------------------------------- bad input
+@pytest.mark.parametrize("nominal, nb, leaders, match", [
+    (np.vstack([PAPER_R[:6], PAPER_R[0]]), PAPER_NB, [0, 1, 2, 3], r"agents 0 and 6 are collocated"),
+    (PAPER_R, {4: [0, 1, 2], 5: [0, 2, 3], 6: [2, 3, 5]}, [0, 1, 2, 3], r"follower 4: neighbours \[0, 1, 2\] admit no nonzero weight"),
+    (PAPER_R, {4: [0, 1, 2, 9], 5: [0, 2, 3], 6: [2, 3, 5]}, [0, 1, 2, 3], r"unknown agent index 9"),
+    (PAPER_R, {4: [0, 1, 2, 3], 5: [0, 2, 3]}, [0, 1, 2, 3], r"follower 6 has no neighbours"),
+    (PAPER_R, {3: [0, 1, 2], 4: [0, 1, 2, 3], 5: [0, 2, 3], 6: [2, 3, 5]}, [0, 1, 2], r"3 leaders \[0, 1, 2\], but 4 are needed"),
+    (np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0], [0, 1, 0], [0, 0, 1]], float),
+     {4: [0, 1, 2, 3], 5: [0, 1, 2, 3]}, [0, 1, 2, 3], r"leaders \[0, 1, 2, 3\] do not affinely span R\^3 \(they are colinear\)"),
+])
+def test_bad_input_names_the_cause(nominal, nb, leaders, match):
+    with pytest.raises(FormationError, match=match):
+        follower_matrix(nominal, nb, leaders)
+
+
+def test_singular_omega_ff_names_undetermined_followers():
+    # followers 4 and 5 only constrain each other (and leader 0) along a line
+    r = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [2, 2, 2], [4, 4, 4]], float)
+    fm = follower_matrix(r, {4: [0, 5], 5: [0, 4]}, [0, 1, 2, 3])
+    assert not fm.localizable
+    with pytest.raises(FormationError, match=r"followers \[4, 5\] are left undetermined"):
+        fm.require_localizable()

@@ -1,0 +1,42 @@
+"""Gains: the LMIs hold, the poles are where the decay rate puts them, infeasible input is refused."""
+
+import numpy as np
+import pytest
+
+from swarm.dynamics import GainError, Integrator, companion, companion_beta, design_gains
+from conftest import PAPER_OFF, PAPER_OFL
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 4, 5])
+def test_lmis_hold_and_closed_loops_are_hurwitz(m):
+    ag = Integrator.positions(m)
+    g = design_gains(ag, PAPER_OFF, np.linalg.solve(PAPER_OFF, PAPER_OFL), decay=1.0)
+    A, B, C = ag.A, ag.B, ag.C
+    assert np.linalg.eigvalsh(A.T @ g.H + g.H @ A - 2 * C.T @ C).max() < 0  # eq. (thu)
+    assert np.linalg.eigvalsh(A @ g.P + g.P @ A.T - 2 * B @ B.T).max() < 0  # eq. (tee1)
+    assert np.linalg.eigvalsh(g.H).min() > 0 and np.linalg.eigvalsh(g.P).min() > 0
+    np.testing.assert_allclose(g.L, -np.linalg.solve(g.H, C.T), rtol=1e-10)
+    np.testing.assert_allclose(g.K, -B.T @ np.linalg.inv(g.P), rtol=1e-10)
+    # decay 1: the observer and the coupling are at least e^{-t} stable
+    assert np.linalg.eigvals(A + g.L @ C).real.max() < -0.99
+    assert np.linalg.eigvals(A + B @ g.K).real.max() < -0.99
+    assert np.linalg.eigvals(companion(g.beta)).real.max() < 0
+    lam = np.linalg.eigvalsh(PAPER_OFF.T @ PAPER_OFF).min()
+    assert g.c1 > max(1, 1 / lam)
+    assert g.c2 >= 4 * 1.5 * g.gamma_u * (1 - 1e-12)  # c2 >= n_l sigma gamma_u
+
+
+def test_pole_placement():
+    beta = companion_beta([-1, -2, -3])
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(companion(beta)).real), [-3, -2, -1], atol=1e-9)
+
+
+def test_unobservable_output_is_refused():
+    ag = Integrator(m=2, C=np.kron(np.array([[0.0, 1.0]]), np.eye(3)))  # velocities only
+    with pytest.raises(GainError, match="not observable"):
+        design_gains(ag, PAPER_OFF, np.linalg.solve(PAPER_OFF, PAPER_OFL))
+
+
+def test_overrides_are_reported_against_bounds():
+    g = design_gains(Integrator.positions(2), PAPER_OFF, np.linalg.solve(PAPER_OFF, PAPER_OFL), c1=3.0, c2=10.0)
+    assert g.c1 == 3.0 and g.c2 == 10.0 and g.details["c2_bound"] > 0

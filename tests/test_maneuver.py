@@ -1,0 +1,104 @@
+"""Maneuvers: exact derivatives, Lemma 1, SO(3) interpolation, information flow."""
+
+import inspect
+
+import numpy as np
+from hypothesis import given, settings, strategies as st
+from numpy.testing import assert_allclose
+
+from swarm import planner as planner_mod
+from swarm.formation import follower_matrix, follower_shape
+from swarm.maneuver import (Keyframe, Schedule, leader_targets, rotation_from_axis_angle,
+                            rotation_from_rpy, smoothstep, to_derivatives)
+from swarm.planner import desired_positions
+from conftest import PAPER_NB, PAPER_R
+
+
+def _random_schedule(rng, n_keys=4, n_l=4, smooth=5):
+    keys, t = [], 0.0
+    for _ in range(n_keys):
+        rot = rotation_from_axis_angle(rng.normal(size=3), rng.uniform(-2.5, 2.5))
+        keys.append(Keyframe(t=t, scale=rng.uniform(0.3, 2), rotation=rot, velocity=rng.normal(size=3) * 3,
+                             shape=rng.normal(size=(n_l, 3)) * 4))
+        t += rng.uniform(0.5, 3)
+    return Schedule(keys, rng.normal(size=3), smoothness=smooth)
+
+
+def test_smoothstep_boundary_derivatives():
+    for n in range(1, 7):
+        s = smoothstep(n)
+        assert s(0) == 0 and abs(s(1) - 1) < 1e-12
+        for j in range(1, n + 1):
+            assert abs(s.deriv(j)(0)) < 1e-9 and abs(s.deriv(j)(1)) < 1e-9
+
+
+def test_derivatives_match_finite_differences_and_are_continuous():
+    rng = np.random.default_rng(0)
+    sch = _random_schedule(rng)
+    t = np.linspace(-0.5, sch.t_end + 0.5, 20001)
+    h = t[1] - t[0]
+    d = to_derivatives(sch.desired(t, 5))
+    for j in range(1, 6):
+        fd = np.gradient(d[j - 1], h, axis=0)[2:-2]
+        scale = np.abs(d[j]).max()
+        assert np.abs(fd - d[j][2:-2]).max() < 2e-3 * scale, j
+        # continuity: no jump between neighbouring samples beyond the local slope
+        jumps = np.abs(np.diff(d[j], axis=0)).max()
+        assert jumps < 0.05 * scale + 1e-9
+
+
+def test_keys_are_hit_exactly():
+    rng = np.random.default_rng(1)
+    sch = _random_schedule(rng)
+    for k in sch.keyframes:
+        b = sch.broadcast(np.array([k.t]), 2)
+        assert_allclose(b.scale[0, 0], k.scale, atol=1e-12)
+        assert_allclose(b.rotation[0, 0], k.rotation, atol=1e-9)
+        assert_allclose(b.shape[0, 0], k.shape, atol=1e-12)
+        assert_allclose(b.translation[1, 0], k.velocity, atol=1e-12)
+
+
+def test_rotation_stays_on_so3():
+    rng = np.random.default_rng(2)
+    sch = _random_schedule(rng)
+    q = sch.broadcast(np.linspace(0, sch.t_end, 500), 0).rotation[0]
+    assert_allclose(np.einsum("tji,tjk->tik", q, q), np.broadcast_to(np.eye(3), q.shape), atol=1e-12)
+    assert_allclose(np.linalg.det(q), 1, atol=1e-12)
+
+
+def test_rpy_convention():
+    assert_allclose(rotation_from_rpy(0, 0, 90) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+    assert_allclose(rotation_from_rpy(90, 0, 0) @ [0, 1, 0], [0, 0, 1], atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_lemma1_desired_formation_satisfies_constraints(seed):
+    """(Omega_ff (x) I) p*_f + (Omega_fl (x) I) p*_l = 0 for random a, Q, b, g_l (Lemma 1)."""
+    rng = np.random.default_rng(seed)
+    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3])
+    sch = _random_schedule(rng)
+    t = rng.uniform(-1, sch.t_end + 1, 50)
+    p = desired_positions(fm, sch, t, 3)  # (4, T, n, 3): p* and three derivatives
+    res = np.einsum("fl,ktld->ktfd", fm.omega_fl, p[:, :, :4]) + np.einsum("fg,ktgd->ktfd", fm.omega_ff, p[:, :, 4:])
+    assert np.abs(res).max() < 1e-9 * max(1, np.abs(p).max())
+
+
+def test_leaders_compute_targets_from_broadcast():
+    rng = np.random.default_rng(4)
+    sch = _random_schedule(rng)
+    t = np.array([0.3, 1.7])
+    msg = sch.broadcast(t, 0)
+    p = leader_targets(msg)[0]
+    for k in range(len(t)):
+        expect = msg.scale[0, k] * msg.shape[0, k] @ msg.rotation[0, k].T + msg.translation[0, k]
+        assert_allclose(p[k], expect, atol=1e-12)
+
+
+def test_followers_never_see_the_maneuver():
+    """The follower law's code reads no schedule: only _leader_refs touches it."""
+    src = inspect.getsource(planner_mod.Planner._rhs)
+    assert "_schedule" not in src and "broadcast" not in src
+    users = [name for name, fn in inspect.getmembers(planner_mod.Planner, inspect.isfunction)
+             if "_schedule" in inspect.getsource(fn)]
+    assert set(users) <= {"__init__", "_leader_refs"}

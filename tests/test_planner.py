@@ -1,0 +1,81 @@
+"""Closed loop: convergence for m = 1..5, all follower laws, exact leader tracking."""
+
+import numpy as np
+import pytest
+
+from swarm.dynamics import Integrator, design_gains
+from swarm.formation import follower_matrix
+from swarm.maneuver import Keyframe, Schedule, rotation_from_rpy
+from swarm.planner import LAWS, Planner, PlannerConfig, desired_positions, formation_error
+from conftest import PAPER_NB, PAPER_R, PAPER_W
+
+
+def _loop(m, law, seed, t_end=14.0, dt=1e-3, phi=0.0, c2=20.0, leaders_on_reference=False):
+    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
+    ag = Integrator.positions(m)
+    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=c2)
+    flat = np.array([[6, 0, -2], [0, 0, -2], [0, 6, -2], [0, -6, -2]], float)
+    keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4]),  # from rest
+            Keyframe(4.0, 0.7, rotation_from_rpy(20, 0, 30), np.array([1.0, 0.5, 0]), flat),
+            Keyframe(7.0, 0.7, rotation_from_rpy(20, 0, 30), np.zeros(3), flat)]  # comes to rest
+    sch = Schedule(keys, [0, 0, 0], smoothness=m)
+    rng = np.random.default_rng(seed)
+    x0 = rng.normal(size=(7, 3 * m))
+    x0[:, :3] += PAPER_R
+    if leaders_on_reference:
+        d = desired_positions(fm, sch, np.array([0.0]), m - 1)[:, 0, :4]  # (m, 4, 3)
+        x0[:4] = np.moveaxis(d, 0, 1).reshape(4, 3 * m)
+    pl = Planner(fm, ag, g, sch, x0, PlannerConfig(law=law, dt=dt, boundary_layer=phi), rng=rng)
+    t, x, u = pl.run(t_end, log_every=50)
+    err = np.linalg.norm(x[:, :, 0] - desired_positions(fm, sch, t, 0)[0], axis=-1)
+    return fm, t, x, u, err
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 4, 5])
+def test_converges_from_random_initial_states(m):
+    # at m = 1, 2 the sampled sgn chatters at the position/velocity level (amplitude c2 dt):
+    # the documented boundary layer phi removes it; from m = 3 on the exact sgn is used
+    phi = 0.2 if m <= 2 else 0.0
+    for seed in (0, 1):
+        _, _, _, _, err = _loop(m, "follower1", seed, phi=phi)
+        assert err[-1].max() < 1e-3, (m, seed, err[-1])
+        assert err[0].max() > 0.3  # it really started away from the formation
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_every_follower_law_converges(law):
+    fm, t, x, _, err = _loop(3, law, 5)
+    assert err[-1].max() < 1e-3
+    pos_resid = formation_error(fm, x[:, :, :1])  # eq. (obj2) on positions
+    assert pos_resid[-1] < 1e-3
+
+
+def test_leaders_track_to_integrator_accuracy():
+    """On a smooth reference the leaders' error is at RK4 accuracy, not an O(dt) lag."""
+    _, t, _, _, err = _loop(4, "follower1", 2, dt=2e-3, leaders_on_reference=True)
+    # the whole maneuver: accelerating, rotating, scaling, reshaping, stopping
+    assert err[:, :4].max() < 1e-6
+    assert err[0, 4:].max() > 0.3  # followers started off: the leaders ignore them
+
+
+def test_same_seed_same_numbers():
+    a = _loop(3, "follower", 7, t_end=2.0)
+    b = _loop(3, "follower", 7, t_end=2.0)
+    np.testing.assert_array_equal(a[2], b[2])
+
+
+def test_linear_cost_sparse_coupling():
+    """A 100-agent lattice formation uses sparse coupling and steps without densifying."""
+    from swarm.lattice import lattice_formation
+    r, nb, leaders = lattice_formation(100, seed=0)
+    fm = follower_matrix(r, nb, leaders)
+    assert fm.localizable
+    ag = Integrator.positions(2)
+    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, c2=1.0)
+    keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), r[list(fm.leaders)])]
+    pl = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 2), np.hstack([r, np.zeros_like(r)]),
+                 PlannerConfig(law="follower1", dt=1e-3))
+    import scipy.sparse as sp
+    assert sp.issparse(pl.W)
+    pl.run(0.05)
+    assert np.isfinite(pl.X).all()

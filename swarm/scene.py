@@ -1,0 +1,231 @@
+"""The MuJoCo world: a corridor with passage walls, generated from data with ``mujoco.MjSpec``.
+
+Names (the only place they are made): drone i is attached with prefix ``d{i}/``; wall
+geoms are ``wall:{wall}:{k}``; the corridor's own geoms ``corridor:{part}``; the cameras
+``chase``, ``side``, ``top`` ride on the mocap body ``centroid`` that the simulation keeps
+at the swarm's centre.
+
+A wall's opening may be rotated in the wall plane, which boxes aligned with the wall cannot
+cut out. The wall is therefore built of horizontal strips ``STRIP`` high: each strip is solid
+wherever the strip's band does not meet the (rotated) opening, so the hole is the opening
+shrunk by at most one strip height at its slanted edges; a visual-only frame outlines the
+exact opening.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .scenario import Corridor, Opening, Wall
+
+__all__ = ["Scene", "build_scene", "drone_prefix", "opening_polygon", "STRIP", "cli_scene"]
+
+STRIP = 0.05  # m, strip height of walls with rotated openings
+
+
+def drone_prefix(i: int) -> str:
+    return f"d{i}/"
+
+
+def opening_polygon(op: Opening) -> np.ndarray:
+    """Corners (4, 2) of the opening in the wall plane (y, z), counter-clockwise."""
+    c, s = np.cos(np.radians(op.angle_deg)), np.sin(np.radians(op.angle_deg))
+    local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * [op.width / 2, op.height / 2]
+    return np.array([[op.y + c * u - s * v, op.z + s * u + c * v] for u, v in local])
+
+
+def _interval_at(op: Opening, z0: float, z1: float):
+    """The y-interval covered by the opening anywhere in the band z in [z0, z1] (or None)."""
+    poly = opening_polygon(op)
+    ys = []
+    for k in range(4):
+        (ya, za), (yb, zb) = poly[k], poly[(k + 1) % 4]
+        for zc in (z0, z1):
+            if min(za, zb) <= zc <= max(za, zb) and abs(zb - za) > 1e-12:
+                ys.append(ya + (zc - za) / (zb - za) * (yb - ya))
+        for y, z in ((ya, za),):
+            if z0 <= z <= z1:
+                ys.append(y)
+    return (min(ys), max(ys)) if ys else None
+
+
+@dataclass(frozen=True)
+class Scene:
+    spec: mujoco.MjSpec
+    model: mujoco.MjModel
+    n_drones: int
+    drone_bodies: np.ndarray        # (N,) body ids
+    drone_qpos: np.ndarray          # (N,) qpos address of each free joint
+    drone_qvel: np.ndarray          # (N,) dof address
+    actuators: np.ndarray           # (N, 4) actuator ids
+    wall_of_geom: dict              # geom id -> wall name
+    geom_drone: np.ndarray          # (ngeom,) drone index of a geom or -1
+    centroid_mocap: int
+
+
+def _materials(spec: mujoco.MjSpec) -> None:
+    spec.add_texture(name="skybox", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.55, 0.7, 0.9], rgb2=[0.1, 0.15, 0.25],
+                     width=512, height=512)
+    spec.add_texture(name="checker", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.22, 0.24, 0.28], rgb2=[0.32, 0.34, 0.38],
+                     width=512, height=512, mark=mujoco.mjtMark.mjMARK_EDGE, markrgb=[0.5, 0.5, 0.55])
+    spec.add_material(name="floor", textures=["", "checker"], texrepeat=[1, 1], texuniform=True, reflectance=0.15)
+    spec.add_material(name="wall", rgba=[0.78, 0.74, 0.68, 1])
+    spec.add_material(name="side", rgba=[0.7, 0.72, 0.78, 0.12])
+    spec.add_material(name="frame", rgba=[1.0, 0.55, 0.05, 1], emission=0.4)
+
+
+def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np.ndarray,
+                timestep: float = 0.002) -> Scene:
+    """Corridor + N drones (at ``positions`` (N, 3), level) compiled into a model."""
+    spec = mujoco.MjSpec()
+    spec.copy_during_attach = True  # by reference, a freed child spec would leave dangling pointers
+    spec.modelname = "swarm"
+    spec.option.timestep = timestep
+    spec.option.density = 0.0
+    spec.option.viscosity = 0.0
+    spec.visual.global_.offwidth = 1920
+    spec.visual.global_.offheight = 1080
+    spec.visual.quality.shadowsize = 4096
+    spec.stat.extent = 20.0
+    _materials(spec)
+    wb = spec.worldbody
+    wb.add_light(name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, pos=[0, 0, 30], dir=[0.3, 0.2, -1], diffuse=[0.8, 0.8, 0.8],
+                 castshadow=True)
+    wb.add_light(name="fill", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, pos=[0, 0, 30], dir=[-0.3, -0.2, -1], diffuse=[0.3, 0.3, 0.3],
+                 castshadow=False)
+    wall_names: dict[str, str] = {}
+    if corridor is not None:
+        cx = (corridor.x_min + corridor.x_max) / 2
+        lx = (corridor.x_max - corridor.x_min) / 2
+        wb.add_geom(name="corridor:floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[lx + 20, corridor.width / 2 + 20, 0.1],
+                    pos=[cx, 0, 0], material="floor")
+        for sgn, part in ((1, "left"), (-1, "right")):
+            nm = f"corridor:{part}"
+            wb.add_geom(name=nm, type=mujoco.mjtGeom.mjGEOM_BOX, size=[lx, 0.05, corridor.height / 2],
+                        pos=[cx, sgn * (corridor.width / 2 + 0.05), corridor.height / 2], material="side")
+            wall_names[nm] = part + "-wall"
+        if corridor.ceiling:
+            wb.add_geom(name="corridor:ceiling", type=mujoco.mjtGeom.mjGEOM_BOX, size=[lx, corridor.width / 2, 0.05],
+                        pos=[cx, 0, corridor.height + 0.05], material="side")
+            wall_names["corridor:ceiling"] = "ceiling"
+        for wall in corridor.walls:
+            for nm in _add_wall(wb, corridor, wall):
+                wall_names[nm] = wall.name
+    else:
+        wb.add_geom(name="corridor:floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, 0.1], material="floor")
+    centroid = wb.add_body(name="centroid", mocap=True, pos=[0, 0, 2])
+    centroid.add_camera(name="chase", pos=[-16, -9, 7], xyaxes=[0.49, -0.87, 0, 0.25, 0.14, 0.96], fovy=55)
+    centroid.add_camera(name="side", pos=[0, -24, 1], xyaxes=[1, 0, 0, 0, 0.05, 1], fovy=50)
+    centroid.add_camera(name="top", pos=[0, 0, 30], xyaxes=[1, 0, 0, 0, 1, 0], fovy=55)
+    child = mujoco.MjSpec.from_file(str(drone_path))
+    for key in list(child.keys):  # a single drone's keyframes do not fit the swarm model
+        child.delete(key)
+    for body in child.bodies:  # the attach frame alone places the drone
+        if body.parent is not None and body.parent.name == "world":
+            body.pos = [0.0, 0.0, 0.0]
+    positions = np.asarray(positions, dtype=float)
+    for i, p in enumerate(positions):
+        frame = wb.add_frame(pos=p.tolist())
+        spec.attach(child, frame=frame, prefix=drone_prefix(i))
+    model = spec.compile()
+    n = len(positions)
+    free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+    bodies = np.array([model.jnt_bodyid[j] for j in free])
+    acts = np.zeros((n, 4), dtype=int)
+    for i in range(n):
+        ids = [a for a in range(model.nu) if model.actuator(a).name.startswith(drone_prefix(i))]
+        if len(ids) != 4:
+            from .drone import DroneModelError
+            raise DroneModelError(f"{drone_path}: drone {i} has {len(ids)} actuators after attaching, expected 4")
+        acts[i] = ids
+    body_to_drone = -np.ones(model.nbody, dtype=int)
+    for i, b in enumerate(bodies):
+        body_to_drone[b] = i
+    # a drone's geoms may sit in child bodies: walk up to the free body
+    geom_drone = np.full(model.ngeom, -1, dtype=int)
+    for g in range(model.ngeom):
+        b = model.geom_bodyid[g]
+        while b > 0 and body_to_drone[b] < 0:
+            b = model.body_parentid[b]
+        geom_drone[g] = body_to_drone[b] if b > 0 else -1
+    wall_of_geom = {}
+    for g in range(model.ngeom):
+        nm = model.geom(g).name
+        if nm in wall_names:
+            wall_of_geom[g] = wall_names[nm]
+    return Scene(spec=spec, model=model, n_drones=n, drone_bodies=bodies,
+                 drone_qpos=np.array([model.jnt_qposadr[j] for j in free]),
+                 drone_qvel=np.array([model.jnt_dofadr[j] for j in free]), actuators=acts,
+                 wall_of_geom=wall_of_geom, geom_drone=geom_drone,
+                 centroid_mocap=int(model.body_mocapid[model.body("centroid").id]))
+
+
+def _add_wall(wb, corridor: Corridor, wall: Wall) -> list[str]:
+    """Add a passage wall (strips around its openings) and the openings' frames; return geom names."""
+    names = []
+    half_t = wall.thickness / 2
+    y_lo, y_hi = -corridor.width / 2, corridor.width / 2
+    ops = wall.openings
+    z_rows = []  # (z0, z1, [solid y-intervals])
+    if not ops:
+        z_rows.append((0.0, corridor.height, [(y_lo, y_hi)]))
+    else:
+        polys = [opening_polygon(op) for op in ops]
+        zmin = max(0.0, min(p[:, 1].min() for p in polys))
+        zmax = min(corridor.height, max(p[:, 1].max() for p in polys))
+        if zmin > 0:
+            z_rows.append((0.0, zmin, [(y_lo, y_hi)]))
+        aligned = all(abs(op.angle_deg) < 1e-9 for op in ops)
+        edges = sorted({zmin, zmax} | ({e for op in ops for e in (op.z - op.height / 2, op.z + op.height / 2)}
+                                       if aligned else set(np.arange(zmin, zmax, STRIP).tolist())))
+        edges = [e for e in edges if zmin <= e <= zmax]
+        for z0, z1 in zip(edges, edges[1:]):
+            if z1 - z0 < 1e-6:
+                continue
+            holes = sorted(iv for iv in (_interval_at(op, z0 + 1e-9, z1 - 1e-9) for op in ops) if iv)
+            solid, y = [], y_lo
+            for a, b in holes:
+                if a > y:
+                    solid.append((y, a))
+                y = max(y, b)
+            if y < y_hi:
+                solid.append((y, y_hi))
+            z_rows.append((z0, z1, solid))
+        if zmax < corridor.height:
+            z_rows.append((zmax, corridor.height, [(y_lo, y_hi)]))
+    k = 0
+    for z0, z1, solid in z_rows:
+        for a, b in solid:
+            if b - a < 1e-6:
+                continue
+            nm = f"wall:{wall.name}:{k}"
+            wb.add_geom(name=nm, type=mujoco.mjtGeom.mjGEOM_BOX, size=[half_t, (b - a) / 2, (z1 - z0) / 2],
+                        pos=[wall.x, (a + b) / 2, (z0 + z1) / 2], material="wall")
+            names.append(nm)
+            k += 1
+    for op in ops:  # visual frame on the exact opening outline
+        poly = opening_polygon(op)
+        for j in range(4):
+            (ya, za), (yb, zb) = poly[j], poly[(j + 1) % 4]
+            wb.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[wall.x - half_t - 0.01, ya, za, wall.x - half_t - 0.01, yb, zb],
+                        size=[0.03, 0, 0], material="frame", contype=0, conaffinity=0, group=1)
+    return names
+
+
+def cli_scene(args) -> int:
+    from . import scenario
+    from .io import atomic_path
+    from .sim import start_positions
+    sc = scenario.load(args.scenario)
+    drone = args.drone or sc.drone
+    scene = build_scene(sc.corridor, drone, start_positions(sc), sc.rates.physics_dt)
+    with atomic_path(args.xml) as tmp:
+        tmp.write_text(scene.spec.to_xml())
+    print(f"wrote {args.xml}: {scene.n_drones} drones, {scene.model.ngeom} geoms")
+    return 0

@@ -1,0 +1,151 @@
+"""Passage traversal in physics, scenario validation, and the CLI's exit codes."""
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm import scenario
+from swarm.cli import main
+from swarm.sim import SwarmSim, simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = (ROOT / "assets" / "scenarios" / "paper.toml").read_text()
+FLAT = "[[6, 0, -2], [0, 0, -2], [0, 6, -2], [0, -6, -2]]"
+COLINEAR = "[[6, 0, -2], [3, 0, -2], [0, 0, -2], [-2, 0, -2]]"
+
+
+def _scenario(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+@pytest.mark.slow
+def test_paper_scenario_succeeds_with_zero_contacts(tmp_path):
+    assert main(["run", "--out", str(tmp_path), "--quiet"]) == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["success"] and m["wall_contacts"] == 0 and m["drone_contacts"] == 0
+    assert [p["name"] for p in m["passages"]] == ["flat-slit", "single-file-window", "tilted-slot"]
+    assert all(p["passed"] and None not in p["crossing_times_s"] for p in m["passages"])
+    assert m["max_tracking_error_m"] < 0.3 and m["min_wall_clearance_m"] > 0
+    log = np.load(tmp_path / "log.npz")
+    assert log["pos"].shape[1:] == (7, 3) and log["plan_x"].shape[1:] == (7, 4, 3)
+
+
+@pytest.mark.slow
+def test_without_the_colinear_phase_the_window_blocks(tmp_path):
+    text = PAPER.replace(f"shape = {COLINEAR}", f"shape = {FLAT}")
+    assert text != PAPER
+    rc = main(["run", _scenario(tmp_path, text), "--out", str(tmp_path / "o"), "--quiet"])
+    assert rc == 1
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert not m["success"]
+    by = {p["name"]: p for p in m["passages"]}
+    assert by["flat-slit"]["passed"] and not by["single-file-window"]["passed"]
+    assert m["wall_contacts"] > 0
+    assert any(c.get("wall") == "window-wall" for c in m["contacts"])  # names the wall and the drone
+    assert all(isinstance(c["drone"], int) for c in m["contacts"])
+
+
+@pytest.mark.slow
+def test_narrowed_slit_fails_and_is_named(tmp_path):
+    text = PAPER.replace("width = 14.0", "width = 10.0")
+    m_rc = main(["run", _scenario(tmp_path, text), "--out", str(tmp_path / "o"), "--quiet"])
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m_rc == 1 and not {p["name"]: p for p in m["passages"]}["flat-slit"]["passed"]
+
+
+@pytest.mark.slow
+def test_noise_1cm_still_succeeds(tmp_path):
+    assert main(["run", "--noise", "0.01", "--out", str(tmp_path), "--quiet"]) == 0
+
+
+@pytest.mark.slow
+def test_second_drone_model_succeeds(tmp_path):
+    q = ROOT / "tests" / "fixtures" / "quad550.xml"
+    assert main(["run", "--drone", str(q), "--out", str(tmp_path), "--quiet"]) == 0
+
+
+def test_same_seed_identical_logs():
+    sc = scenario.load("paper")
+    sc = replace(sc, duration=2.0, noise=0.01)
+    a = simulate(SwarmSim(sc)).log
+    b = simulate(SwarmSim(sc)).log
+    for k in ("pos", "quat", "ref_pos", "plan_x", "ctrl"):
+        np.testing.assert_array_equal(a[k], b[k])
+    c = simulate(SwarmSim(replace(sc, seed=1))).log
+    assert not np.array_equal(a["plan_x"], c["plan_x"])  # the seed drives the noise
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda s: s.replace('seed = 0', 'seed = 0\ncolour = "red"'), r": colour: unknown key"),
+    (lambda s: s.replace('order = 4 ', 'order = "four" '), r": dynamics.order: expected int"),
+    (lambda s: s.replace('leaders = [0, 1, 2, 3]', 'leaders = [0, 1, 2, 3]\nnominal2 = 1'), r": formation.nominal2: unknown key"),
+    (lambda s: s.replace('nominal = [[6, 0, 0], ', 'nominal = [[6, 0], '), r": formation.nominal: expected an array|expected shape"),
+    (lambda s: s.replace('t = 5.0', 't = 1.0'), r"maneuver.keyframe\[2\].t: times out of order"),
+    (lambda s: s.replace('y = 0.5\n', 'y = 8.0\n'), r"opening\[0\].width: opening 'tilted-slot' reaches outside its wall"),
+    (lambda s: s.replace('6 = [2, 3, 5] }\n', '6 = [4, 5] }\n').replace(', 6 = [1, -1, -1]', ''),
+     r"formation.neighbors: .*follower 6"),
+    (lambda s: s.replace('law = "follower1"', 'law = "pid"'), r"dynamics.law: unknown law 'pid'"),
+])
+def test_validation_errors_exit_2_with_file_key_reason(tmp_path, capsys, edit, match):
+    text = edit(PAPER)
+    assert text != PAPER
+    path = _scenario(tmp_path, text)
+    rc = main(["run", path, "--planner-only", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert path in err
+    import re
+    assert re.search(match, err), err
+    assert not (tmp_path / "o").exists()  # nothing half-written
+
+
+def test_non_localizable_formation_is_refused(tmp_path, capsys):
+    text = PAPER.replace("neighbors = { 4 = [0, 1, 2, 3], 5 = [0, 2, 3], 6 = [2, 3, 5] }",
+                         "neighbors = { 4 = [0, 6], 5 = [0, 2, 3], 6 = [0, 4] }").replace(
+        "weights = { 4 = [2, -2, -1, -1], 5 = [-2, 3, 1], 6 = [1, -1, -1] }", "")
+    r = np.array([[6, 0, 0], [0, 0, 6], [0, 6, 0], [0, -6, 0], [-6, 0, 6], [-6, 6, 0], [-6, -6, 0]], float)
+    del r
+    rc = main(["check", _scenario(tmp_path, text)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "formation.neighbors" in err
+
+
+def test_check_json_keys(capsys):
+    assert main(["check", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for k in ("omega_f", "omega_bar", "omega_hat", "localizable", "leaders", "gains"):
+        assert k in d
+    for k in ("beta", "L", "K", "c1", "c2"):
+        assert k in d["gains"]
+    np.testing.assert_allclose(d["omega_hat"], [[4, -4, -2, -2, 4, 0, 0], [4, 0, -7, -1, 0, 5, -1], [0, 0, 1, -1, 0, -1, 1]], atol=1e-12)
+
+
+def test_planner_only_run_writes_metrics(tmp_path):
+    assert main(["run", "--planner-only", "--out", str(tmp_path), "--quiet"]) == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    for k in ("sim_time_s", "wall_time_s", "real_time_factor", "leader_error_final", "follower_error_final",
+              "formation_error_final"):
+        assert k in m
+    assert m["leader_error_final"] < 1e-6
+    assert (tmp_path / "trajectory.npz").is_file()
+
+
+def test_unknown_scenario_and_scenarios_list(capsys):
+    assert main(["check", "nope"]) == 2
+    assert "unknown scenario" in capsys.readouterr().err
+    assert main(["scenarios"]) == 0
+    assert "paper" in capsys.readouterr().out
+
+
+def test_scene_xml_opens_in_mujoco(tmp_path):
+    import mujoco
+    out = tmp_path / "scene.xml"
+    assert main(["scene", "--xml", str(out)]) == 0
+    m = mujoco.MjModel.from_xml_path(str(out))
+    assert m.nu == 28

@@ -1,0 +1,100 @@
+"""Benchmarks (commands, not tests): ``swarm bench planner|physics|run|render``."""
+
+from __future__ import annotations
+
+import platform
+import time
+
+import numpy as np
+
+__all__ = ["cli_bench"]
+
+
+def _machine() -> str:
+    import os
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def bench_planner() -> None:
+    from dataclasses import replace
+    from . import build, scenario
+    from .dynamics import Integrator, design_gains
+    from .formation import follower_matrix
+    from .lattice import lattice_formation
+    from .maneuver import Keyframe, Schedule
+    from .planner import Planner, PlannerConfig
+    sc = scenario.load("paper")
+    pl = build.make_planner(sc, np.random.default_rng(0), dt=1e-3)
+    t0 = time.perf_counter()
+    pl.run(pl.t + 20.0, log_every=1000)
+    w = time.perf_counter() - t0
+    print(f"planner paper (7 agents, m=4, 20 s at 1 ms): {w:.2f} s wall, {20 / w:.1f}x real time")
+    for n in (70, 700):
+        r, nb, leaders = lattice_formation(n)
+        fm = follower_matrix(r, nb, leaders)
+        ag = Integrator.positions(4)
+        g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=3.0, c2=50.0)
+        keys = [Keyframe(0.0, 1.0, np.eye(3), np.array([6.0, 0, 0]), r[list(fm.leaders)])]
+        x0 = np.hstack([r, np.zeros((n, 9))])
+        p = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 4), x0, PlannerConfig(law="follower1", dt=1e-3))
+        t0 = time.perf_counter()
+        p.run(2.0, log_every=1000)
+        w = time.perf_counter() - t0
+        print(f"planner lattice ({n} agents, m=4, 2 s at 1 ms): {w:.2f} s wall, {2 / w:.2f}x real time")
+
+
+def bench_physics() -> None:
+    import mujoco
+    from .drone import load_drone
+    from .scenario import ASSETS
+    from .scene import build_scene
+    from .sim import DroneState
+    from .tracker import Reference, Tracker
+    dm = load_drone(ASSETS / "quadrotor.xml")
+    base = None
+    for n in (7, 70, 700):
+        side = int(np.ceil(np.sqrt(n)))
+        pos = np.array([[2.0 * (i % side), 2.0 * (i // side), 2.0] for i in range(n)])
+        scene = build_scene(None, dm.path, pos, 0.002)
+        d = mujoco.MjData(scene.model)
+        tr, st = Tracker(dm, n), DroneState(scene)
+        z = np.zeros((n, 3))
+        ref = Reference(pos=pos, vel=z, acc=z, jerk=z, yaw=np.zeros(n))
+        steps = max(200, 20000 // n)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            p, v, r, w = st.read(d)
+            d.ctrl[scene.actuators] = tr(p, v, r, w, ref)
+            mujoco.mj_step(scene.model, d)
+        per = (time.perf_counter() - t0) / steps
+        base = base or per / n
+        print(f"physics+tracker N={n:4d}: {per * 1e3:.3f} ms/step, {per / n * 1e6:.2f} us per drone-step "
+              f"({per / n / base:.2f}x of N=7), {0.002 / per:.1f}x real time at 2 ms")
+
+
+def bench_run() -> None:
+    from .sim import SwarmSim, simulate
+    from . import scenario
+    sc = scenario.load("paper")
+    res = simulate(SwarmSim(sc))
+    print(f"run paper in physics (7 drones, no rendering): {res.metrics['wall_time_s']:.2f} s wall for "
+          f"{res.metrics['sim_time_s']:.0f} s, {res.metrics['real_time_factor']:.1f}x real time")
+
+
+def bench_render() -> None:
+    import tempfile
+    from pathlib import Path
+    from .render import render_scenario, select_gl
+    from . import scenario
+    gl = select_gl("auto")
+    sc = scenario.load("paper")
+    for w, h in ((640, 360), (1280, 720)):
+        with tempfile.TemporaryDirectory() as d:
+            res = render_scenario(sc, Path(d) / "b.mp4", width=w, height=h, fps=30, duration=2.0, progress=False)
+        print(f"render fast {w}x{h} ({gl}): {res['fps_rendered']:.1f} frames/s (physics included)")
+
+
+def cli_bench(args) -> int:
+    print(f"machine: {_machine()}")
+    {"planner": bench_planner, "physics": bench_physics, "run": bench_run, "render": bench_render}[args.what]()
+    return 0

@@ -1,0 +1,124 @@
+"""Figures from a run's log (pure drawing: takes arrays, writes PNG)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["plot_run", "cli_plot", "FIGURES"]
+
+FIGURES = ("trajectories.png", "tracking_errors.png", "control_inputs.png", "drone_tracking.png", "wall_clearance.png")
+
+
+def plot_run(run_dir: Path, out: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from .io import atomic_path
+    from . import scenario as scen
+
+    log = np.load(run_dir / "log.npz")
+    t = log["t"]
+    leaders = [0, 1, 2, 3]
+    n = log["pos"].shape[1]
+    sc = None
+    meta = run_dir / "metrics.json"
+    if meta.is_file():
+        import json
+        try:
+            sc = scen.load(json.loads(meta.read_text())["scenario"])
+            leaders = list(sc.formation.leaders)
+        except (scen.ScenarioError, KeyError):
+            sc = None
+    colors = ["tab:red" if i in leaders else "tab:blue" for i in range(n)]
+    written = []
+
+    def save(fig, name):
+        path = out / name
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+        plt.close(fig)
+        written.append(path)
+
+    # 1. 3-D trajectories with the openings
+    fig = plt.figure(figsize=(11, 5))
+    ax = fig.add_subplot(projection="3d")
+    for i in range(n):
+        ax.plot(*log["pos"][:, i].T, color=colors[i], lw=1.2, label=("leader" if i == leaders[0] else
+                                                                      "follower" if i == n - 1 else None))
+    if sc is not None and sc.corridor is not None:
+        from .scene import opening_polygon
+        for w in sc.corridor.walls:
+            for op in w.openings:
+                poly = np.vstack([opening_polygon(op), opening_polygon(op)[:1]])
+                ax.plot(np.full(5, w.x), poly[:, 0], poly[:, 1], color="tab:orange", lw=2)
+    ax.set_xlabel("x (m)"), ax.set_ylabel("y (m)"), ax.set_zlabel("z (m)")
+    ax.set_box_aspect((4, 1, 0.6))
+    ax.set_title("Trajectories of the leaders (red) and followers (blue); openings in orange")
+    ax.legend(loc="upper left")
+    save(fig, FIGURES[0])
+
+    # 2. planner tracking errors ||p_i - p_i*|| (log scale)
+    plan_p = log["plan_x"][:, :, 0]
+    L = sc.length_scale if sc else 1.0
+    alt = sc.altitude if sc else 0.0
+    star = (log["ref_star"] - [0, 0, alt]) / L
+    e = np.linalg.norm(plan_p - star, axis=-1)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i in range(n):
+        ax.semilogy(t, np.maximum(e[:, i], 1e-12), color=colors[i], lw=1, label=f"agent {i + 1}")
+    ax.set_xlabel("t (s)"), ax.set_ylabel("||p_i - p_i*|| (m)"), ax.set_title("Planner tracking errors")
+    ax.legend(ncol=4, fontsize=8), ax.grid(True, which="both", alpha=0.3)
+    save(fig, FIGURES[1])
+
+    # 3. control inputs u_i = p_i^(m)
+    u = log["plan_u"]
+    fig, axs = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
+    for k, lab in enumerate("xyz"):
+        for i in range(n):
+            axs[k].plot(t, u[:, i, k], color=colors[i], lw=0.8)
+        axs[k].set_ylabel(f"u_{lab} (m/s^m)")
+    axs[0].set_title("Control inputs of the planner's agents (leaders red, followers blue)")
+    axs[-1].set_xlabel("t (s)")
+    save(fig, FIGURES[2])
+
+    # 4. drone-level tracking error
+    de = np.linalg.norm(log["pos"] - log["ref_pos"], axis=-1)
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for i in range(n):
+        ax.plot(t, de[:, i] * 100, color=colors[i], lw=0.8)
+    ax.set_xlabel("t (s)"), ax.set_ylabel("error (cm)"), ax.set_title("Drone tracking error: MuJoCo body versus planner reference")
+    ax.grid(alpha=0.3)
+    save(fig, FIGURES[3])
+
+    # 5. wall clearance: distance of each drone to the nearest passage wall plane, and margin inside openings
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    if sc is not None and sc.corridor is not None and sc.corridor.walls:
+        from .sim import _clearance_in_opening
+        from .drone import load_drone
+        rad = load_drone(sc.drone).radius
+        for i in range(n):
+            c = np.full(len(t), np.nan)
+            for w in sc.corridor.walls:
+                near = np.abs(log["pos"][:, i, 0] - w.x) < w.thickness / 2 + rad
+                for k in np.flatnonzero(near):
+                    c[k] = _clearance_in_opening(w, log["pos"][k, i, 1:], rad)[0]
+            ax.plot(t, c, "o", ms=2, color=colors[i])
+        ax.axhline(0, color="k", lw=0.8)
+    ax.set_xlabel("t (s)"), ax.set_ylabel("clearance (m)")
+    ax.set_title("Wall clearance inside the openings (drone hull to the opening's edge)")
+    ax.grid(alpha=0.3)
+    save(fig, FIGURES[4])
+    return written
+
+
+def cli_plot(args) -> int:
+    run = Path(args.run_dir)
+    if not (run / "log.npz").is_file():
+        from .cli import UsageError
+        raise UsageError(f"{run}: no log.npz here; run `swarm run --out {run}` first")
+    out = Path(args.out) if args.out else run / "figures"
+    for p in plot_run(run, out):
+        print(f"wrote {p}")
+    return 0

@@ -1,0 +1,151 @@
+"""Off-screen video of a scenario run (EGL or OSMesa), written with imageio.
+
+``MUJOCO_GL`` must be set before ``mujoco`` is first imported: :func:`select_gl` does that
+(``auto`` tries EGL, then OSMesa) and the CLI calls it before anything imports MuJoCo.
+Frames show each drone's planner target as a ghost sphere, the neighbour graph (edges from
+each follower to its neighbours, the directed graph of the paper's Fig. 3d), and a text
+overlay with time, maneuver phase and formation error. The video is written to a temporary
+file and renamed at the end, so an interrupted render leaves nothing under the final name.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["GLError", "select_gl", "render_scenario", "cli_render", "CAMERAS"]
+
+CAMERAS = ("chase", "side", "top", "grid")
+
+
+class GLError(RuntimeError):
+    """No off-screen OpenGL back-end works; the message says what to install."""
+
+
+def _probe(backend: str) -> bool:
+    code = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"1\"/></worldbody></mujoco>');"
+            "r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); r.render()")
+    env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+    try:
+        return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=60).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+def select_gl(choice: str = "auto") -> str:
+    """Set MUJOCO_GL (before mujoco is imported) to a back-end that works here."""
+    if choice not in ("auto", "egl", "osmesa"):
+        raise GLError(f"--gl {choice!r}: choose auto, egl or osmesa")
+    if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL") not in (None, choice) and choice != "auto":
+        raise GLError(f"mujoco was imported before the GL back-end was chosen (MUJOCO_GL={os.environ.get('MUJOCO_GL')})")
+    for b in (("egl", "osmesa") if choice == "auto" else (choice,)):
+        if _probe(b):
+            os.environ["MUJOCO_GL"] = b
+            os.environ["PYOPENGL_PLATFORM"] = b
+            return b
+    hint = {"egl": "libegl1 and a Mesa EGL driver (Debian: apt-get install libegl1 libegl-mesa0)",
+            "osmesa": "OSMesa (Debian: apt-get install libosmesa6)"}
+    need = " or ".join(hint[b] for b in (("egl", "osmesa") if choice == "auto" else (choice,)))
+    raise GLError(f"no off-screen OpenGL back-end works ({choice}); install {need}")
+
+
+def _phase(sc, t: float) -> str:
+    keys = sc.schedule.keyframes
+    for k0, k1 in zip(keys, keys[1:]):
+        if k0.t <= t < k1.t:
+            same = np.allclose(k0.shape, k1.shape) and k0.scale == k1.scale and np.allclose(k0.rotation, k1.rotation)
+            return "hold shape" if same else "reshaping"
+    return "take-off" if t < keys[0].t else "final"
+
+
+def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, height: int = 720, fps: int = 30,
+                    quality: str = "fast", duration: float | None = None, drone=None, progress: bool = True) -> dict:
+    import imageio.v2 as imageio
+    import mujoco
+    from dataclasses import replace
+    from PIL import Image, ImageDraw
+    from .io import atomic_path
+    from .sim import SwarmSim, _progress
+
+    if camera not in CAMERAS:
+        from .cli import UsageError
+        raise UsageError(f"--camera {camera!r}: choose one of {', '.join(CAMERAS)}")
+    if quality not in ("fast", "high"):
+        from .cli import UsageError
+        raise UsageError(f"--quality {quality!r}: choose fast or high")
+    if duration is not None:
+        sc = replace(sc, duration=min(duration, sc.duration))
+    sim = SwarmSim(sc, drone=drone)
+    model, data = sim.model, sim.data
+    cams = ("chase", "side", "top") if camera == "grid" else (camera,)
+    w, h = (width // 2, height // 2) if camera == "grid" else (width, height)
+    renderer = mujoco.Renderer(model, h, w)
+    opt = mujoco.MjvOption()
+    if quality == "fast":
+        model.vis.quality.shadowsize = 0
+        for i in range(model.nmat):
+            model.mat_reflectance[i] = 0.0
+    fm = sc.formation
+    edges = [(i, j) for i in fm.followers for j in fm.neighbors[i]]
+    n_frames = int(round(sc.duration * fps))
+    steps_per_frame = 1.0 / (fps * sc.rates.physics_dt)
+    suffix = output.suffix.lower()
+    if suffix not in (".mp4", ".gif"):
+        from .cli import UsageError
+        raise UsageError(f"{output}: the video must end in .mp4 or .gif")
+    from .planner import formation_error
+    import time as _time
+    t0 = _time.perf_counter()
+    done = 0
+    with atomic_path(output) as tmp:
+        kw = dict(fps=fps, macro_block_size=1, codec="libx264", quality=7) if suffix == ".mp4" else dict(duration=1000 / fps, loop=0)
+        with imageio.get_writer(tmp, format="FFMPEG" if suffix == ".mp4" else "GIF", **kw) as writer:
+            for f in range(n_frames):
+                while sim.step_count < round((f + 1) * steps_per_frame):
+                    sim.step()
+                pos = data.qpos[sim.state.qp[:, :3]]
+                data.mocap_pos[sim.scene.centroid_mocap] = pos.mean(axis=0)
+                mujoco.mj_kinematics(model, data)
+                mujoco.mj_camlight(model, data)
+                tiles = []
+                for cam in cams:
+                    renderer.update_scene(data, camera=cam, scene_option=opt)
+                    scn = renderer.scene
+                    for p in sim.ref.pos:  # ghost targets
+                        if scn.ngeom < scn.maxgeom:
+                            mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, [0.12, 0, 0], p,
+                                                np.eye(3).ravel(), np.array([0.2, 1.0, 0.4, 0.35], np.float32))
+                            scn.ngeom += 1
+                    for i, j in edges:  # neighbour graph
+                        if scn.ngeom < scn.maxgeom:
+                            mujoco.mjv_connector(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_LINE, 2.0, pos[i], pos[j])
+                            scn.geoms[scn.ngeom].rgba = [0.3, 0.8, 1.0, 0.8]
+                            scn.ngeom += 1
+                    tiles.append(renderer.render())
+                frame = tiles[0] if len(tiles) == 1 else np.vstack([np.hstack(tiles[:2]), np.hstack([tiles[2], np.zeros_like(tiles[2])])])
+                img = Image.fromarray(frame)
+                err = float(formation_error(fm, sim.planner.states()[None, :, :1])[0])
+                ImageDraw.Draw(img).text((12, 10), f"t = {sim.t:6.2f} s   {_phase(sc, sim.t)}   formation error {err:.3f} m",
+                                         fill=(255, 255, 255))
+                writer.append_data(np.asarray(img))
+                done += 1
+                if progress:
+                    _progress(done / n_frames, t0, f"render {output.name}")
+    renderer.close()
+    wall = _time.perf_counter() - t0
+    return {"frames": done, "wall_time_s": wall, "fps_rendered": done / wall, "path": str(output)}
+
+
+def cli_render(args) -> int:
+    from . import scenario
+    sc = scenario.load(args.scenario)
+    out = Path(args.output) if args.output else Path("renders") / f"{sc.name}.mp4"
+    res = render_scenario(sc, out, camera=args.camera, width=args.width, height=args.height, fps=args.fps,
+                          quality=args.quality, duration=args.duration, drone=args.drone)
+    print(f"wrote {out}: {res['frames']} frames in {res['wall_time_s']:.1f} s ({res['fps_rendered']:.1f} frames/s, "
+          f"GL {os.environ.get('MUJOCO_GL')})")
+    return 0

@@ -1,0 +1,82 @@
+"""Off-screen rendering (each back-end in a subprocess: MUJOCO_GL is fixed at import) and figures."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm.cli import main
+from swarm.render import _probe
+
+ROOT = Path(__file__).resolve().parent.parent
+
+FRAME = """
+import mujoco, numpy as np
+from swarm import scenario
+from swarm.scene import build_scene
+from swarm.sim import start_positions
+sc = scenario.load("paper")
+s = build_scene(sc.corridor, sc.drone, start_positions(sc))
+d = mujoco.MjData(s.model); mujoco.mj_forward(s.model, d)
+r = mujoco.Renderer(s.model, 90, 160); r.update_scene(d, camera="chase"); img = r.render()
+print(float(img.std()), img.shape)
+"""
+
+
+@pytest.mark.render
+@pytest.mark.parametrize("backend", ["egl", "osmesa"])
+def test_backend_renders_a_frame_that_is_not_blank(backend):
+    if not _probe(backend):
+        pytest.skip(f"{backend} is not available on this machine")
+    env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+    out = subprocess.run([sys.executable, "-c", FRAME], env=env, capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    std = float(out.stdout.split()[0])
+    assert std > 5.0  # a corridor, not a uniform colour
+
+
+@pytest.mark.render
+def test_short_render_has_exact_frames(tmp_path):
+    out = tmp_path / "v.mp4"
+    code = (f"import sys; from swarm.cli import main; sys.exit(main(['render', '-o', r'{out}', '--duration', '0.5', "
+            f"'--fps', '10', '--width', '160', '--height', '96']))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    import imageio.v3 as iio
+    frames = iio.imread(out)
+    assert frames.shape == (5, 96, 160, 3)  # duration x fps frames of the requested size
+    assert not list(tmp_path.glob(".v.*"))  # no temporary left behind
+
+
+def test_unknown_camera_exits_2(tmp_path, capsys):
+    rc = main(["render", "--camera", "fisheye", "-o", str(tmp_path / "x.mp4"), "--duration", "0.1"])
+    assert rc == 2
+    assert "fisheye" in capsys.readouterr().err
+    assert not (tmp_path / "x.mp4").exists()
+
+
+def test_interrupted_write_leaves_no_file(tmp_path):
+    from swarm.io import atomic_path
+    final = tmp_path / "video.mp4"
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_path(final) as tmp:
+            tmp.write_bytes(b"partial")
+            raise KeyboardInterrupt
+    assert not final.exists() and not list(tmp_path.iterdir())
+
+
+@pytest.mark.slow
+def test_plot_writes_every_figure(tmp_path):
+    from dataclasses import replace
+    from swarm import scenario
+    from swarm.plots import FIGURES
+    # a short physics run of the paper scenario
+    assert main(["run", "--out", str(tmp_path / "run"), "--quiet"]) in (0, 1)
+    assert main(["plot", str(tmp_path / "run"), "-o", str(tmp_path / "fig")]) == 0
+    for f in FIGURES:
+        p = tmp_path / "fig" / f
+        assert p.is_file() and p.stat().st_size > 10_000

@@ -16,7 +16,6 @@ def _machine() -> str:
 
 
 def bench_planner() -> None:
-    from dataclasses import replace
     from . import build, scenario
     from .dynamics import Integrator, design_gains
     from .formation import follower_matrix
@@ -24,23 +23,25 @@ def bench_planner() -> None:
     from .maneuver import Keyframe, Schedule
     from .planner import Planner, PlannerConfig
     sc = scenario.load("paper")
-    pl = build.make_planner(sc, np.random.default_rng(0), dt=1e-3)
-    t0 = time.perf_counter()
-    pl.run(pl.t + 20.0, log_every=1000)
-    w = time.perf_counter() - t0
-    print(f"planner paper (7 agents, m=4, 20 s at 1 ms): {w:.2f} s wall, {20 / w:.1f}x real time")
+    for dt in (1e-3, 4e-3):
+        pl = build.make_planner(sc, np.random.default_rng(0), dt=dt)
+        t0 = time.perf_counter()
+        pl.run(pl.t + 20.0, log_every=1000)
+        w = time.perf_counter() - t0
+        print(f"planner paper (7 agents, m=4, 20 s at {dt * 1e3:.0f} ms): {w:.2f} s wall, {20 / w:.1f}x real time")
     for n in (70, 700):
-        r, nb, leaders = lattice_formation(n)
-        fm = follower_matrix(r, nb, leaders)
+        r, nb, leaders, w = lattice_formation(n)
+        fm = follower_matrix(r, nb, leaders, weights=w)
         ag = Integrator.positions(4)
-        g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=3.0, c2=50.0)
+        g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=3.0, c2=50.0, law="follower")
         keys = [Keyframe(0.0, 1.0, np.eye(3), np.array([6.0, 0, 0]), r[list(fm.leaders)])]
         x0 = np.hstack([r, np.zeros((n, 9))])
-        p = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 4), x0, PlannerConfig(law="follower1", dt=1e-3))
+        p = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 4), x0, PlannerConfig(law="follower", dt=1e-3))
         t0 = time.perf_counter()
         p.run(2.0, log_every=1000)
-        w = time.perf_counter() - t0
-        print(f"planner lattice ({n} agents, m=4, 2 s at 1 ms): {w:.2f} s wall, {2 / w:.2f}x real time")
+        wall = time.perf_counter() - t0
+        print(f"planner lattice ({n} agents, m=4, law follower, 2 s at 1 ms): {wall:.2f} s wall, "
+              f"{2 / wall:.2f}x real time, {wall / 2000 / n * 1e6:.2f} us per agent-step")
 
 
 def bench_physics() -> None:
@@ -64,7 +65,7 @@ def bench_physics() -> None:
         t0 = time.perf_counter()
         for _ in range(steps):
             p, v, r, w = st.read(d)
-            d.ctrl[scene.actuators] = tr(p, v, r, w, ref)
+            scene.apply_thrusts(d, tr(p, v, r, w, ref))
             mujoco.mj_step(scene.model, d)
         per = (time.perf_counter() - t0) / steps
         base = base or per / n

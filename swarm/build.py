@@ -32,7 +32,7 @@ def gamma_m(sc: Scenario, dt: float = 0.01) -> float:
 def make_gains(sc: Scenario) -> Gains:
     g = sc.gains
     return design_gains(sc.agent, sc.formation.omega_ff, sc.formation.sigma_matrix, poles=g.poles,
-                        decay=g.decay, zeta=g.zeta, gamma_m=gamma_m(sc), c1=g.c1, c2=g.c2)
+                        decay=g.decay, zeta=g.zeta, gamma_m=gamma_m(sc), c1=g.c1, c2=g.c2, law=sc.law)
 
 
 def initial_states(sc: Scenario, rng: np.random.Generator) -> np.ndarray:

@@ -29,6 +29,7 @@ class DroneModel:
     mass: float                # kg, whole subtree
     inertia: np.ndarray        # (3,) kg m^2, principal moments about the body frame axes
     allocation: np.ndarray     # (4, 4): (T, tau_x, tau_y, tau_z) = allocation @ f
+    wrench: np.ndarray         # (6, 4): body-frame force (3) and torque about the COM (3) per newton
     thrust_min: np.ndarray     # (4,) N
     thrust_max: np.ndarray     # (4,) N
     arm_length: float          # m, mean rotor distance from the centre of mass
@@ -65,6 +66,7 @@ def drone_from_model(model: mujoco.MjModel, path: Path) -> DroneModel:
     com = data.subtree_com[body]
     rb = data.xmat[body].reshape(3, 3)
     alloc = np.zeros((4, 4))
+    wrench = np.zeros((6, 4))
     fmin, fmax = np.zeros(4), np.zeros(4)
     for k, a in enumerate(motors):
         if model.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE or model.actuator_gaintype[a] != mujoco.mjtGain.mjGAIN_FIXED \
@@ -84,6 +86,7 @@ def drone_from_model(model: mujoco.MjModel, path: Path) -> DroneModel:
         torque_b = np.cross(pos_b, force_b) + (rb.T @ rs[:, 2]) * gear[5]
         alloc[0, k] = force_b[2]
         alloc[1:, k] = torque_b
+        wrench[:3, k], wrench[3:, k] = force_b, torque_b
         lo, hi = model.actuator_ctrlrange[a] if model.actuator_ctrllimited[a] else (0.0, np.inf)
         if not np.isfinite(hi) or hi <= 0:
             raise DroneModelError(f"{path}: actuator {model.actuator(a).name!r} needs a finite ctrlrange (thrust limits)")
@@ -106,5 +109,6 @@ def drone_from_model(model: mujoco.MjModel, path: Path) -> DroneModel:
         raise DroneModelError(f"{path}: total thrust {fmax.sum():.2f} N cannot lift {mass:.3f} kg with margin "
                               f"(need > {1.2 * mass * 9.81:.2f} N)")
     return DroneModel(path=path, body=model.body(body).name, mass=mass, inertia=inertia_full, allocation=alloc,
+                      wrench=wrench,
                       thrust_min=fmin, thrust_max=fmax, arm_length=arm, radius=radius or arm,
                       actuators=tuple(model.actuator(a).name for a in motors))

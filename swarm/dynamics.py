@@ -9,8 +9,9 @@ Gains:
 * ``H > 0`` with ``A^T H + H A - 2 C^T C + 2 alpha H < 0`` (eq. thu, with an optional decay
   rate alpha >= 0), ``L = -H^-1 C^T``;
 * ``P > 0`` with ``A P + P A^T - 2 B B^T + 2 alpha P < 0`` (eq. tee1), ``K = -B^T P^-1``;
-* ``c1 > max{1, 1/lambda_min(Omega_ff^T Omega_ff)}``, ``gamma_u`` from the Appendix and
-  ``c2 >= n_l sigma gamma_u`` (Theorem 3).
+* ``c1 > 1`` for the laws built on Omega_bar (Theorem 2), ``c1 > 1/lambda_min(Omega_ff^T
+  Omega_ff)`` as well for eq. (follower1) with Omega_hat (Theorem 3), ``gamma_u`` from the
+  Appendix and ``c2 >= n_l sigma gamma_u``.
 
 The LMIs are solved with cvxpy (strict inequalities as ``<= -eps I``) and then verified with
 numpy eigenvalues: a solution is accepted only if each LMI holds with the stated margin.
@@ -157,7 +158,7 @@ def gamma_u(beta, A, L, C, zeta: float, gamma_m: float) -> tuple[float, dict]:
 def design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, *, poles=None,
                  decay: float = 0.5, zeta: float = 1.0, gamma_m: float = 0.0,
                  c1: float | None = None, c2: float | None = None, c1_margin: float = 1.2,
-                 lmi_margin: float = 1e-9) -> Gains:
+                 lmi_margin: float = 1e-9, law: str = "follower1") -> Gains:
     """Synthesise beta, H, L, P, K, c1, c2 for the closed loop of Theorem 3.
 
     Args:
@@ -169,7 +170,8 @@ def design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, *, 
         zeta: bound on the leaders' initial tracking/estimation errors (m).
         gamma_m: bound on ||p*^(m)|| over the maneuver (Assumption 2).
         c1, c2: override the coupling gains (they are still reported against their bounds).
-        c1_margin: c1 = c1_margin * max{1, 1/lambda_min(Omega_ff^T Omega_ff)} by default.
+        c1_margin: c1 = c1_margin * (its bound) by default.
+        law: the follower law; only ``follower1`` (Omega_hat) needs c1 > 1/lambda_min(Off^T Off).
     """
     agent.check()
     m = agent.m
@@ -195,7 +197,7 @@ def design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, *, 
             raise GainError(f"LMI {name} < 0 holds only with max eigenvalue {val:.3g} "
                             f"(required < -{lmi_margin:g}); the solution is not certified")
     lam_min = float(np.min(np.linalg.eigvalsh(omega_ff.T @ omega_ff)))
-    c1_bound = max(1.0, 1.0 / lam_min)
+    c1_bound = max(1.0, 1.0 / lam_min) if law == "follower1" else 1.0
     c1v = c1_margin * c1_bound if c1 is None else float(c1)
     gu, det = gamma_u(beta, A, L, C, zeta, gamma_m)
     n_l = sigma.shape[1]

@@ -1,10 +1,14 @@
 """Large localizable formations for scaling runs and benchmarks.
 
-Followers sit on a grid; each takes as neighbours the four nearest agents placed before it
-whose displacements span R^3 (non-coplanar). Omega_ff is then lower triangular with a
-nonzero diagonal (sum of weights != 0 for non-coplanar neighbours), so the formation is
-localizable by construction, and every follower has exactly four neighbours: the graph is
-sparse and the planner's cost per step is linear in n.
+Four leaders span a tetrahedron; followers fill a box-shaped grid inside it. Each follower,
+placed in turn, takes as neighbours the four vertices of the tetrahedron that contains it
+in a tetrahedralisation of the agents placed before it (which it then splits 1-to-4). Its displacement weights are then its barycentric
+coordinates (all positive, summing to one): the row of Omega_f is (1, -lambda_1..4), so
+``Omega_ff = I - N`` with N strictly lower triangular and row sums <= 1. Hence Omega_ff is
+nonsingular, ``||Omega_ff^-1||_inf`` is bounded by the depth of the construction, and
+``Omega_ff^-1 Omega_fl`` holds barycentric coordinates in the leaders (sigma <= 1). Every
+follower has exactly four neighbours: the graph is sparse and the planner's cost per step is
+linear in n.
 """
 
 from __future__ import annotations
@@ -15,32 +19,49 @@ __all__ = ["lattice_formation"]
 
 
 def lattice_formation(n: int, spacing: float = 2.0, seed: int = 0):
-    """(nominal (n, 3), neighbors, leaders) for n >= 5 agents; 4 leaders first."""
+    """(nominal (n, 3), neighbors, leaders, weights) for n >= 5 agents; leaders are 0..3."""
     if n < 5:
         raise ValueError("a lattice formation needs at least 5 agents")
     rng = np.random.default_rng(seed)
     nf = n - 4
-    side = int(np.ceil(np.cbrt(nf * 4)))  # long in x, the corridor axis
-    ny = nz = max(1, int(np.ceil(np.sqrt(nf / side))))
+    ny = nz = max(1, int(round(np.cbrt(nf / 4))))
     nx = int(np.ceil(nf / (ny * nz)))
     grid = np.array([(i, j, k) for i in range(nx) for j in range(ny) for k in range(nz)], float)[:nf]
-    grid = (grid - grid.mean(axis=0)) * spacing
-    grid += rng.uniform(-0.05, 0.05, grid.shape) * spacing  # break exact coplanarity of the grid
-    ext = np.ptp(grid, axis=0) / 2 + spacing
-    leaders = np.array([[ext[0], 0, 0], [-ext[0], ext[1], -ext[2]], [-ext[0], -ext[1], -ext[2]],
-                        [-ext[0], 0, ext[2]]])
-    pts = np.vstack([leaders, grid[np.argsort(np.linalg.norm(grid - leaders[0], axis=1))]])
-    nb = {}
+    grid = (grid - (np.array([nx, ny, nz]) - 1) / 2) * spacing
+    grid += rng.uniform(-0.1, 0.1, grid.shape) * spacing  # generic positions: no degenerate simplex
+    half = np.abs(grid).max(axis=0) + spacing
+    # a tetrahedron that contains the box [-half, half]
+    c = 2.0 * half
+    while True:
+        leaders = np.array([[c[0], 0.0, -c[2] / 3], [-c[0], c[1], -c[2] / 3], [-c[0], -c[1], -c[2] / 3],
+                            [0.0, 0.0, c[2]]])
+        if _barycentric(leaders, np.array([[0, 1, 2, 3]]), grid).min() > 0.02:
+            break
+        c = 1.2 * c
+    order = np.argsort(np.linalg.norm(grid / half, axis=1))  # from the centre outwards
+    pts = np.vstack([leaders, grid[order]])
+    tets = np.array([[0, 1, 2, 3]])
+    nb, w = {}, {}
     for i in range(4, n):
-        d = np.linalg.norm(pts[:i] - pts[i], axis=1)
-        cand = list(np.argsort(d))
-        chosen = cand[:3]
-        for c in cand[3:]:
-            e = pts[chosen + [c]] - pts[i]
-            if np.linalg.matrix_rank(e[1:] - e[0], tol=1e-6 * spacing) == 3:
-                chosen.append(c)
-                break
-        else:  # pragma: no cover - cannot happen with 4 non-coplanar leaders
-            raise ValueError(f"agent {i}: no non-coplanar neighbour set")
-        nb[i] = [int(c) for c in chosen]
-    return pts, nb, [0, 1, 2, 3]
+        lam = _barycentric(pts, tets, pts[i])
+        inside = np.flatnonzero(lam.min(axis=1) > -1e-12)
+        if inside.size == 0:  # pragma: no cover - the leaders' tetrahedron contains the grid
+            raise ValueError(f"agent {i} lies outside the leaders' hull")
+        k = int(inside[np.argmax(lam[inside].min(axis=1))])
+        verts = tets[k]
+        nb[i] = [int(v) for v in verts]
+        w[i] = lam[k].tolist()  # sum_j w_ij (r_i - r_j) = 0 with w = lambda: r_i = sum_j lambda_j r_j
+        a, b, c, d = verts
+        tets = np.vstack([np.delete(tets, k, axis=0), [[i, b, c, d], [a, i, c, d], [a, b, i, d], [a, b, c, i]]])
+    return pts, nb, [0, 1, 2, 3], w
+
+
+def _barycentric(pts: np.ndarray, tets: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates of p (3,) in each tetrahedron (T, 4), or of points p (P, 3) in one (P, 4)."""
+    v = pts[tets]  # (T, 4, 3)
+    m = (v[:, :3] - v[:, 3:4]).transpose(0, 2, 1)  # (T, 3, 3)
+    if p.ndim == 2:
+        b = np.linalg.solve(m[0], (p - v[0, 3]).T).T
+    else:
+        b = np.linalg.solve(m, (p - v[:, 3])[:, :, None])[:, :, 0]
+    return np.hstack([b, 1 - b.sum(axis=1, keepdims=True)])

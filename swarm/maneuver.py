@@ -248,11 +248,13 @@ class Schedule:
             sn, cs = jet_sincos(phi)
             one_minus = -cs
             one_minus[0] = 1.0 - cs[0]
-            u = np.array([_hat(ax) for ax in axes])
+            u = np.zeros((t.size, 3, 3))
+            u[:, 0, 1], u[:, 0, 2], u[:, 1, 2] = -axes[:, 2], axes[:, 1], -axes[:, 0]
+            u -= u.transpose(0, 2, 1)
             u2 = u @ u
             rel = sn[..., None, None] * u[None] + one_minus[..., None, None] * u2[None]
             rel[0] += np.eye(3)
-            rot = np.einsum("tij,ktjl->ktil", q0, rel)
+            rot = q0[None] @ rel
         else:
             rot[0] = q0
         return Broadcast(scale=scale, rotation=rot, translation=trans, shape=shape)
@@ -272,6 +274,6 @@ def leader_targets(msg: Broadcast, shape: np.ndarray | None = None) -> np.ndarra
     Returns (K+1, T, n_l, 3) Taylor coefficients.
     """
     g = msg.shape if shape is None else shape
-    qg = jet_mul(msg.rotation, g, lambda q, x: np.einsum("tij,tnj->tni", q, x))
+    qg = jet_mul(msg.rotation, g, lambda q, x: x @ q.transpose(0, 2, 1))
     aqg = jet_mul(msg.scale, qg, lambda a, x: a[:, None, None] * x)
     return aqg + msg.translation[:, :, None, :]

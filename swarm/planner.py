@@ -37,6 +37,7 @@ __all__ = ["PlannerConfig", "Planner", "LAWS", "formation_error", "desired_posit
 
 LAWS = ("follower", "follower1", "followerr", "rea")
 _SPARSE_ABOVE = 48  # agents
+_FUSED_MAX = 800    # state size up to which the fused dense RK4 is used
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,7 @@ class PlannerConfig:
     boundary_layer: float = 0.0   # phi; 0 = exact sgn
     noise_sigma: float = 0.0      # std of the measurement noise on y_i (m)
     chunk: int = 2000             # steps of leader references computed at once
+    fused: bool = True            # small systems: RK4 as a few dense products (same arithmetic)
 
 
 class Planner:
@@ -78,7 +80,7 @@ class Planner:
             raise ValueError(f"x0 must have shape ({self.n}, {3 * m}), got {x0.shape}")
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.t = schedule.t_start if t0 is None else float(t0)
-        self.X = x0[self.order].copy()
+        X0 = x0[self.order].copy()
         A, B, C = agent.A, agent.B, agent.C
         self.At, self.Bt, self.Ct, self.Lt, self.Kt = A.T, B.T, C.T, gains.L.T, gains.K.T
         self.Kbt = np.kron(gains.beta[None, :], np.eye(3)).T  # (3m, 3): (beta (x) I3)^T
@@ -87,23 +89,26 @@ class Planner:
         # coupling matrix in internal column order
         W = (fm.omega_hat if config.law == "follower1" else fm.omega_bar)[:, self.order]
         self.W = sp.csr_matrix(W) if self.n > _SPARSE_ABOVE else W
-        self.noise = np.zeros((self.n, C.shape[0]))
-        y0 = self.X @ self.Ct
-        self.eta = y0 @ self.Cpinv.T  # observers start from the first measurement
+        y0 = X0 @ self.Ct
+        eta0 = y0 @ self.Cpinv.T  # observers start from the first measurement
+        parts = [X0.ravel(), eta0.ravel()]
         if config.law == "followerr":
             rows, cols = np.nonzero(W[:, :] * (1 - np.eye(W.shape[0], W.shape[1], k=self.nl)))
             ii = rows + self.nl
             self.edges = np.stack([ii, cols], axis=1)           # (E, 2) internal indices
             wts = -W[rows, cols]
             self.S = sp.csr_matrix((wts, (rows, np.arange(len(rows)))), shape=(self.n - self.nl, len(rows)))
-            self.eta_rel = (y0[ii] - y0[cols]) @ self.Cpinv.T
+            parts.append(((y0[ii] - y0[cols]) @ self.Cpinv.T).ravel())
+        self.s = np.concatenate(parts)
         self._t_base, self._k = self.t, 0  # t = t_base + k dt (no drift over long runs)
         self._refs, self._ref_k0 = None, 0
         self.u = np.zeros((self.n, 3))
+        self._fused = _FusedRK4(self) if config.fused and self.s.size <= _FUSED_MAX else None
 
     # ------------------------------------------------------------------ references
-    def _leader_refs(self, k: int):
-        """Leaders' x* (3 stages, nl, 3m) and p*^(m) (3 stages, nl, 3) for step k of the chunk."""
+    def _exogenous(self, k: int):
+        """Leaders' exogenous input rho = p*^(m) - (beta (x) I3)^T x* at the 3 RK4 stage times
+        (3, nl, 3) and the held measurement noise (n, q) of step k."""
         cfg = self.config
         if self._refs is None or not (0 <= k - self._ref_k0 < cfg.chunk):
             self._ref_k0 = k
@@ -111,70 +116,88 @@ class Planner:
             from .maneuver import to_derivatives
             der = to_derivatives(self._schedule.desired(ts, self.m))  # (m+1, T, nl, 3)
             xs = np.moveaxis(der[: self.m], 0, 2).reshape(len(ts), self.nl, 3 * self.m)
-            self._refs = (xs, der[self.m])
-        j = 2 * (k - self._ref_k0)
-        xs, ff = self._refs
-        return xs[j: j + 3], ff[j: j + 3]
+            rho = der[self.m] - xs @ self.Kbt
+            q = self.agent.C.shape[0]
+            noise = (cfg.noise_sigma * self.rng.standard_normal((cfg.chunk, self.n, q)) if cfg.noise_sigma > 0
+                     else np.zeros((cfg.chunk, self.n, q)))
+            self._refs = (rho, noise)
+            if self._fused is not None:
+                self._fused.precompute(rho, noise)
+        j = k - self._ref_k0
+        rho, noise = self._refs
+        return rho[2 * j: 2 * j + 3], noise[j]
 
     # ------------------------------------------------------------------ dynamics
     def _sgn(self, v: np.ndarray) -> np.ndarray:
         phi = self.config.boundary_layer
         return np.clip(v / phi, -1.0, 1.0) if phi > 0 else np.sign(v)
 
-    def _rhs(self, X, eta, eta_rel, xs, ff):
+    def _split(self, s: np.ndarray):
+        n3 = self.n * 3 * self.m
+        X = s[:n3].reshape(self.n, 3 * self.m)
+        eta = s[n3:2 * n3].reshape(self.n, 3 * self.m)
+        rel = s[2 * n3:].reshape(-1, 3 * self.m) if self.config.law == "followerr" else None
+        return X, eta, rel
+
+    def _rhs(self, s, rho, noise, sigma=None):
+        """Closed-loop derivative of the flat state s.
+
+        ``rho`` (nl, 3): the leaders' exogenous input; ``noise`` (n, q); ``sigma`` (nf, 3)
+        replaces sgn(v) when given (the right-hand side is then linear in all its arguments).
+        Returns (ds, u (n, 3), v (nf, 3)).
+        """
+        X, eta, eta_rel = self._split(s)
         nl = self.nl
-        y = X @ self.Ct + self.noise
+        y = X @ self.Ct + noise
         innov = eta @ self.Ct - y
         u = np.empty((self.n, 3))
-        u[:nl] = (eta[:nl] - xs) @ self.Kbt + ff
+        u[:nl] = eta[:nl] @ self.Kbt + rho            # eq. (vi2)
         law = self.config.law
-        deta_extra = None
-        drel = None
-        if law in ("follower", "follower1"):
+        if law in ("follower", "follower1"):            # eq. (follower) / (follower1)
             v = (self.W @ eta) @ self.Kt
-            u[nl:] = self.c1 * v + self.c2 * self._sgn(v)
-            deta_extra = self.c1 * (self.W @ innov) @ self.Lt
-        elif law == "rea":
+        elif law == "rea":                              # eq. (rea)
             v = (self.W @ X) @ self.Kt
-            u[nl:] = self.c1 * v + self.c2 * self._sgn(v)
-        else:  # followerr
+        else:                                           # eq. (followerr)
             v = (self.S @ eta_rel) @ self.Kt
-            u[nl:] = self.c1 * v + self.c2 * self._sgn(v)
+        u[nl:] = self.c1 * v + self.c2 * (self._sgn(v) if sigma is None else sigma)
+        ub = u @ self.Bt
+        dX = X @ self.At + ub
+        deta = eta @ self.At + ub + innov @ self.Lt
+        if law in ("follower", "follower1"):
+            deta[nl:] += self.c1 * (self.W @ innov) @ self.Lt
+        parts = [dX.ravel(), deta.ravel()]
+        if law == "followerr":
             i, j = self.edges[:, 0], self.edges[:, 1]
             drel = (eta_rel @ self.At + (u[i] - u[j]) @ self.Bt
                     + (eta_rel @ self.Ct - (y[i] - y[j])) @ self.Lt)
-        ub = u @ self.Bt
-        dX = X @ self.At + ub
-        if law in ("follower", "follower1"):
-            deta = eta @ self.At + ub + innov @ self.Lt
-            deta[nl:] += deta_extra
-        else:  # leaders keep their observer; followers under rea/followerr use none
-            deta = eta @ self.At + ub + innov @ self.Lt
-        return dX, deta, drel, u
+            parts.append(drel.ravel())
+        # (under rea and followerr the followers' own observers are unused; leaders keep theirs)
+        return np.concatenate(parts), u, v
 
     def step(self) -> None:
-        """Advance one RK4 step of length dt."""
-        cfg = self.config
-        h = cfg.dt
-        xs, ff = self._leader_refs(self._k)
-        if cfg.noise_sigma > 0:
-            self.noise = cfg.noise_sigma * self.rng.standard_normal(self.noise.shape)
-        X, eta = self.X, self.eta
-        rel = self.eta_rel if cfg.law == "followerr" else None
-        k1 = self._rhs(X, eta, rel, xs[0], ff[0])
-        self.u = k1[3]
-        k2 = self._rhs(X + h / 2 * k1[0], eta + h / 2 * k1[1],
-                       None if rel is None else rel + h / 2 * k1[2], xs[1], ff[1])
-        k3 = self._rhs(X + h / 2 * k2[0], eta + h / 2 * k2[1],
-                       None if rel is None else rel + h / 2 * k2[2], xs[1], ff[1])
-        k4 = self._rhs(X + h * k3[0], eta + h * k3[1],
-                       None if rel is None else rel + h * k3[2], xs[2], ff[2])
-        self.X = X + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        self.eta = eta + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-        if rel is not None:
-            self.eta_rel = rel + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+        """Advance one RK4 step of length dt (sgn evaluated exactly at every stage)."""
+        h = self.config.dt
+        rho, noise = self._exogenous(self._k)
+        if self._fused is not None:
+            self.s = self._fused.step(self.s, self._k - self._ref_k0)
+        else:
+            s = self.s
+            k1, u, _ = self._rhs(s, rho[0], noise)
+            k2 = self._rhs(s + h / 2 * k1, rho[1], noise)[0]
+            k3 = self._rhs(s + h / 2 * k2, rho[1], noise)[0]
+            k4 = self._rhs(s + h * k3, rho[2], noise)[0]
+            self.s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            self.u = u
         self._k += 1
         self.t = self._t_base + self._k * h
+
+    @property
+    def X(self) -> np.ndarray:
+        return self._split(self.s)[0]
+
+    @property
+    def eta(self) -> np.ndarray:
+        return self._split(self.s)[1]
 
     # ------------------------------------------------------------------ outputs
     def states(self) -> np.ndarray:
@@ -183,7 +206,8 @@ class Planner:
 
     def inputs(self) -> np.ndarray:
         """Inputs u (n, 3) of the last step's first stage, original order."""
-        return self.u[self.inverse]
+        u = self._fused.last_input() if self._fused is not None else self.u
+        return u[self.inverse]
 
     def run(self, t_end: float, log_every: int = 1):
         """Step to ``t_end``; returns (times (T,), states (T, n, m, 3), inputs (T, n, 3))."""
@@ -222,3 +246,111 @@ def desired_positions(fm: FollowerMatrix, schedule: Schedule, t: np.ndarray, ord
     g[:, :, list(fm.leaders)] = msg.shape
     g[:, :, list(fm.followers)] = g_f
     return to_derivatives(leader_targets(msg, g))
+
+
+class _FusedRK4:
+    """RK4 with exact stage-wise sgn for the linear-plus-sgn closed loop, as dense products.
+
+    Between sgn evaluations the closed loop is linear: s' = M s + F rho + G nu + E sigma with
+    sigma = sgn(K s). The RK4 step is then exactly
+        s+ = Phi s + Gam_1 g_1 + Gam_2 g_2 + Gam_3 g_3 + sum_j Lam_j sigma_j,   g_i = F rho_i + G nu,
+    where each stage's sgn argument a_j is an affine function of s, the exogenous inputs and the
+    earlier sigmas. The matrices are obtained by probing the planner's own right-hand side with
+    unit vectors, so both paths share one definition of the controllers. The exogenous parts are
+    computed for a whole chunk of steps at once; a step costs a few matrix-vector products.
+    """
+
+    def __init__(self, pl: "Planner"):
+        self.pl = pl
+        N = pl.s.size
+        nl, nf, q = pl.nl, pl.n - pl.nl, pl.agent.C.shape[0]
+        S = 3 * nf
+        z_s, z_r, z_n, z_g = np.zeros(N), np.zeros((nl, 3)), np.zeros((pl.n, q)), np.zeros((nf, 3))
+
+        def probe(kind, size, shape):
+            d, uu, vv = [], [], []
+            for j in range(size):
+                e = np.zeros(size)
+                e[j] = 1.0
+                args = [z_s, z_r, z_n, z_g]
+                args[kind] = e.reshape(shape)
+                ds, u, v = pl._rhs(*args)
+                d.append(ds), uu.append(u.ravel()), vv.append(v.ravel())
+            return np.array(d).T, np.array(uu).T, np.array(vv).T
+
+        M, Us, Ks = probe(0, N, (N,))
+        F, Ur, _ = probe(1, 3 * nl, (nl, 3))
+        G, _, _ = probe(2, pl.n * q, (pl.n, q))
+        E, Ug, _ = probe(3, S, (nf, 3))
+        h = pl.config.dt
+        I = np.eye(N)
+        M2 = M @ M
+        M3 = M2 @ M
+        self.Phi = I + h * M + h ** 2 / 2 * M2 + h ** 3 / 6 * M3 + h ** 4 / 24 * M3 @ M
+        G1 = h / 6 * (I + h * M + h ** 2 / 2 * M2 + h ** 3 / 4 * M3)
+        G2 = h / 6 * (4 * I + 2 * h * M + h ** 2 / 2 * M2)
+        G3 = h / 6 * I
+        self.Lam = np.hstack([G1 @ E, h / 6 * (2 * I + h * M + h ** 2 / 2 * M2) @ E, h / 6 * (2 * I + h * M) @ E,
+                              h / 6 * E])
+        KM, KM2 = Ks @ M, Ks @ M2
+        self.Tb = np.vstack([Ks, Ks + h / 2 * KM, Ks + h / 2 * KM + h ** 2 / 4 * KM2,
+                             Ks + h * KM + h ** 2 / 2 * KM2 + h ** 3 / 4 * KM2 @ M])
+        KE, KME, KM2E = Ks @ E, KM @ E, KM2 @ E
+        self.C21 = h / 2 * KE
+        self.C31, self.C32 = h ** 2 / 4 * KME, h / 2 * KE
+        self.C41, self.C42, self.C43 = h ** 3 / 4 * KM2E, h ** 2 / 2 * KME, h * KE
+        # exogenous maps (applied to whole chunks)
+        self.rho_maps = (G1 @ F, G2 @ F, G3 @ F)
+        self.nu_map = (G1 + G2 + G3) @ G
+        self.x_maps = (h / 2 * Ks @ F, h / 2 * Ks @ G,                              # x2 from g1
+                       h ** 2 / 4 * KM @ F, h / 2 * Ks @ F, h ** 2 / 4 * KM @ G + h / 2 * Ks @ G,   # x3
+                       h ** 3 / 4 * KM2 @ F, h ** 2 / 2 * KM @ F, h * Ks @ F,
+                       h ** 3 / 4 * KM2 @ G + h ** 2 / 2 * KM @ G + h * Ks @ G)                   # x4
+        self.Us, self.Ur, self.Ug = Us, Ur, Ug
+        self.S = S
+        self._last = None
+        # s+ = [Phi | Lam] [s; sigma_1..4] + exogenous; column-major: gemv without thread start-up
+        self.Big = np.asfortranarray(np.hstack([self.Phi, self.Lam]))
+        self.Tb = np.asfortranarray(self.Tb)
+        self._z = np.zeros(N + 4 * S)
+
+    def precompute(self, rho: np.ndarray, noise: np.ndarray) -> None:
+        """Exogenous contributions for a chunk: rho (2c+1, nl, 3) at half steps, noise (c, n, q)."""
+        c = noise.shape[0]
+        r = rho.reshape(rho.shape[0], -1)
+        r1, r2, r3 = r[0:2 * c:2], r[1:2 * c:2], r[2:2 * c + 1:2]
+        nu = noise.reshape(c, -1)
+        m = self.x_maps
+        self.Gk = r1 @ self.rho_maps[0].T + r2 @ self.rho_maps[1].T + r3 @ self.rho_maps[2].T + nu @ self.nu_map.T
+        self.x2 = r1 @ m[0].T + nu @ m[1].T
+        self.x3 = r1 @ m[2].T + r2 @ m[3].T + nu @ m[4].T
+        self.x4 = r1 @ m[5].T + r2 @ m[6].T + r2 @ m[7].T + nu @ m[8].T
+        self.r1 = r1
+
+    def step(self, s: np.ndarray, j: int) -> np.ndarray:
+        S = self.S
+        phi = self.pl.config.boundary_layer
+        z = self._z
+        z[:s.size] = s
+        b = self.Tb @ s
+        sg = z[s.size:]
+        if phi > 0:
+            def sgn(x, out):
+                np.clip(x / phi, -1.0, 1.0, out=out)
+        else:
+            sgn = np.sign
+        sgn(b[:S], out=sg[:S])
+        sgn(b[S:2 * S] + self.x2[j] + self.C21 @ sg[:S], out=sg[S:2 * S])
+        sgn(b[2 * S:3 * S] + self.x3[j] + self.C31 @ sg[:S] + self.C32 @ sg[S:2 * S], out=sg[2 * S:3 * S])
+        sgn(b[3 * S:] + self.x4[j] + self.C41 @ sg[:S] + self.C42 @ sg[S:2 * S] + self.C43 @ sg[2 * S:3 * S],
+            out=sg[3 * S:])
+        self._last = (s, j, sg[:S].copy())
+        out = self.Big @ z
+        out += self.Gk[j]
+        return out
+
+    def last_input(self) -> np.ndarray:
+        if self._last is None:
+            return np.zeros((self.pl.n, 3))
+        s, j, s1 = self._last
+        return (self.Us @ s + self.Ur @ self.r1[j] + self.Ug @ s1).reshape(self.pl.n, 3)

@@ -6,10 +6,11 @@ geoms are ``wall:{wall}:{k}``; the corridor's own geoms ``corridor:{part}``; the
 at the swarm's centre.
 
 A wall's opening may be rotated in the wall plane, which boxes aligned with the wall cannot
-cut out. The wall is therefore built of horizontal strips ``STRIP`` high: each strip is solid
-wherever the strip's band does not meet the (rotated) opening, so the hole is the opening
-shrunk by at most one strip height at its slanted edges; a visual-only frame outlines the
-exact opening.
+cut out. The wall is therefore built of horizontal strips ``STRIP`` high: a strip is open only
+where its whole band lies inside the (rotated) opening, so the physical hole is never larger
+than the declared opening; at a slanted edge the wall reaches in by at most
+``STRIP / tan(edge angle)`` (8.7 cm for the paper's 30 deg slot). A visual-only frame
+outlines the exact opening.
 """
 
 from __future__ import annotations
@@ -22,7 +23,9 @@ import numpy as np
 
 from .scenario import Corridor, Opening, Wall
 
-__all__ = ["Scene", "build_scene", "drone_prefix", "opening_polygon", "STRIP", "cli_scene"]
+__all__ = ["Scene", "build_scene", "drone_prefix", "opening_polygon", "STRIP", "cli_scene", "WRENCH_ABOVE"]
+
+WRENCH_ABOVE = 32  # drones: above this, rotor thrusts are applied as body wrenches (see Scene)
 
 STRIP = 0.05  # m, strip height of walls with rotated openings
 
@@ -38,23 +41,41 @@ def opening_polygon(op: Opening) -> np.ndarray:
     return np.array([[op.y + c * u - s * v, op.z + s * u + c * v] for u, v in local])
 
 
-def _interval_at(op: Opening, z0: float, z1: float):
-    """The y-interval covered by the opening anywhere in the band z in [z0, z1] (or None)."""
-    poly = opening_polygon(op)
+def _section(poly: np.ndarray, z: float):
+    """The y-interval of the convex polygon at height z (or None)."""
     ys = []
     for k in range(4):
         (ya, za), (yb, zb) = poly[k], poly[(k + 1) % 4]
-        for zc in (z0, z1):
-            if min(za, zb) <= zc <= max(za, zb) and abs(zb - za) > 1e-12:
-                ys.append(ya + (zc - za) / (zb - za) * (yb - ya))
-        for y, z in ((ya, za),):
-            if z0 <= z <= z1:
-                ys.append(y)
+        if min(za, zb) <= z <= max(za, zb):
+            ys.extend([ya, yb] if abs(zb - za) < 1e-12 else [ya + (z - za) / (zb - za) * (yb - ya)])
     return (min(ys), max(ys)) if ys else None
+
+
+def _interval_at(op: Opening, z0: float, z1: float):
+    """The y-interval where the whole band z in [z0, z1] lies inside the opening (or None).
+
+    For a convex opening this is the intersection of its sections at z0 and z1."""
+    poly = opening_polygon(op)
+    a, b = _section(poly, z0), _section(poly, z1)
+    if a is None or b is None:
+        return None
+    lo, hi = max(a[0], b[0]), min(a[1], b[1])
+    return (lo, hi) if hi > lo else None
 
 
 @dataclass(frozen=True)
 class Scene:
+    """A compiled swarm world.
+
+    Rotor thrusts reach MuJoCo in one of two equivalent ways (``thrust_mode``):
+    ``"actuators"`` writes the MJCF's own motor actuators (``data.ctrl``); ``"wrench"`` applies
+    each drone's rotor wrench R (W f) through ``xfrc_applied``, with W the drone's 6x4 body-frame
+    wrench matrix computed from the same sites and gears (thrust along the rotor axis plus the
+    gear's reaction torque). MuJoCo's site transmission costs O(n_actuators x n_dof) per step,
+    so a large swarm is compiled without the actuators and driven by wrenches, which keeps the
+    step linear in the number of drones; a test checks that both give the same flight.
+    """
+
     spec: mujoco.MjSpec
     model: mujoco.MjModel
     n_drones: int
@@ -65,6 +86,26 @@ class Scene:
     wall_of_geom: dict              # geom id -> wall name
     geom_drone: np.ndarray          # (ngeom,) drone index of a geom or -1
     centroid_mocap: int
+    thrust_mode: str                # "actuators" or "wrench"
+    wrench: np.ndarray              # (6, 4) body-frame rotor wrench matrix of the drone model
+
+    def apply_thrusts(self, data: mujoco.MjData, f: np.ndarray) -> None:
+        """Rotor thrusts f (N, 4) in newtons, clipped by the caller to the thrust limits."""
+        if self.thrust_mode == "actuators":
+            data.ctrl[self.actuators] = f
+            return
+        q = data.qpos[self.drone_qpos[:, None] + np.arange(3, 7)[None, :]]
+        rot = _quat_to_mat(q)
+        wb = f @ self.wrench.T  # (N, 6) body frame
+        data.xfrc_applied[self.drone_bodies, :3] = (rot @ wb[:, :3, None])[:, :, 0]
+        data.xfrc_applied[self.drone_bodies, 3:] = (rot @ wb[:, 3:, None])[:, :, 0]
+
+
+def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q.T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], axis=1)
 
 
 def _materials(spec: mujoco.MjSpec) -> None:
@@ -81,8 +122,18 @@ def _materials(spec: mujoco.MjSpec) -> None:
 
 
 def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np.ndarray,
-                timestep: float = 0.002) -> Scene:
-    """Corridor + N drones (at ``positions`` (N, 3), level) compiled into a model."""
+                timestep: float = 0.002, thrust_mode: str = "auto") -> Scene:
+    """Corridor + N drones (at ``positions`` (N, 3), level) compiled into a model.
+
+    ``thrust_mode``: "actuators", "wrench", or "auto" (wrench above ``WRENCH_ABOVE`` drones).
+    """
+    from .drone import load_drone
+    drone = load_drone(drone_path)
+    positions = np.asarray(positions, dtype=float)
+    if thrust_mode == "auto":
+        thrust_mode = "wrench" if len(positions) > WRENCH_ABOVE else "actuators"
+    if thrust_mode not in ("actuators", "wrench"):
+        raise ValueError(f"thrust_mode must be auto, actuators or wrench, got {thrust_mode!r}")
     spec = mujoco.MjSpec()
     spec.copy_during_attach = True  # by reference, a freed child spec would leave dangling pointers
     spec.modelname = "swarm"
@@ -129,7 +180,9 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
     for body in child.bodies:  # the attach frame alone places the drone
         if body.parent is not None and body.parent.name == "world":
             body.pos = [0.0, 0.0, 0.0]
-    positions = np.asarray(positions, dtype=float)
+    if thrust_mode == "wrench":
+        for act in list(child.actuators):
+            child.delete(act)
     for i, p in enumerate(positions):
         frame = wb.add_frame(pos=p.tolist())
         spec.attach(child, frame=frame, prefix=drone_prefix(i))
@@ -138,12 +191,10 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
     free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
     bodies = np.array([model.jnt_bodyid[j] for j in free])
     acts = np.zeros((n, 4), dtype=int)
-    for i in range(n):
-        ids = [a for a in range(model.nu) if model.actuator(a).name.startswith(drone_prefix(i))]
-        if len(ids) != 4:
-            from .drone import DroneModelError
-            raise DroneModelError(f"{drone_path}: drone {i} has {len(ids)} actuators after attaching, expected 4")
-        acts[i] = ids
+    if thrust_mode == "actuators":
+        names = [model.actuator(a).name for a in range(model.nu)]
+        for i in range(n):
+            acts[i] = [names.index(drone_prefix(i) + a) for a in drone.actuators]
     body_to_drone = -np.ones(model.nbody, dtype=int)
     for i, b in enumerate(bodies):
         body_to_drone[b] = i
@@ -163,7 +214,8 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
                  drone_qpos=np.array([model.jnt_qposadr[j] for j in free]),
                  drone_qvel=np.array([model.jnt_dofadr[j] for j in free]), actuators=acts,
                  wall_of_geom=wall_of_geom, geom_drone=geom_drone,
-                 centroid_mocap=int(model.body_mocapid[model.body("centroid").id]))
+                 centroid_mocap=int(model.body_mocapid[model.body("centroid").id]),
+                 thrust_mode=thrust_mode, wrench=drone.wrench)
 
 
 def _add_wall(wb, corridor: Corridor, wall: Wall) -> list[str]:
@@ -224,7 +276,7 @@ def cli_scene(args) -> int:
     from .sim import start_positions
     sc = scenario.load(args.scenario)
     drone = args.drone or sc.drone
-    scene = build_scene(sc.corridor, drone, start_positions(sc), sc.rates.physics_dt)
+    scene = build_scene(sc.corridor, drone, start_positions(sc), sc.rates.physics_dt, thrust_mode="actuators")
     with atomic_path(args.xml) as tmp:
         tmp.write_text(scene.spec.to_xml())
     print(f"wrote {args.xml}: {scene.n_drones} drones, {scene.model.ngeom} geoms")

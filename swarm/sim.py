@@ -82,7 +82,7 @@ class SwarmSim:
         self.k_track = int(round(sc.rates.tracker_dt / sc.rates.physics_dt))
         hover = self.drone.hover_thrust
         self.ctrl = np.full((self.n, 4), hover)
-        self.data.ctrl[self.scene.actuators] = self.ctrl
+        self.scene.apply_thrusts(self.data, self.ctrl)
         mujoco.mj_forward(self.model, self.data)
         self.takeoff = sc.takeoff_time if sc.start == "ground" else 0.0
         self.ground = pos0.copy()
@@ -112,17 +112,21 @@ class SwarmSim:
                              acc=dz * s.deriv(2)(tau) / self.takeoff ** 2, jerk=dz * s.deriv(3)(tau) / self.takeoff ** 3,
                              yaw=np.zeros(self.n))
         tau = self.t - self._plan_t
-        # derivatives 0..3 of the agent's position at plan_t + tau, exact for the integrator chain
+        # derivatives 0..3 of the agent's position at plan_t + tau, exact for the integrator chain:
+        # p^(j)(t + tau) = sum_k p^(k)(t) tau^(k-j) / (k-j)!  under the held input p^(m) = u
         chain = np.concatenate([self._plan_x, self._plan_u[:, None, :]], axis=1)  # (n, m+1, 3)
-        out = []
-        for j in range(4):
-            acc = np.zeros((self.n, 3))
-            for k in range(j, m + 1):
-                acc += chain[:, k] * tau ** (k - j) / factorial(k - j)
-            out.append(acc if j <= m else np.zeros((self.n, 3)))
+        out = np.einsum("jk,nkd->jnd", self._taylor(tau), chain)
         L = sc.length_scale
         return Reference(pos=L * out[0] + [0, 0, sc.altitude], vel=L * out[1], acc=L * out[2], jerk=L * out[3],
                          yaw=np.zeros(self.n))
+
+    def _taylor(self, tau: float) -> np.ndarray:
+        """(4, m+1) matrix T[j, k] = tau^(k-j) / (k-j)! for k >= j (zero rows beyond m)."""
+        t = np.zeros((4, self.m + 1))
+        for j in range(min(4, self.m + 1)):
+            for k in range(j, self.m + 1):
+                t[j, k] = tau ** (k - j) / factorial(k - j)
+        return t
 
     # ------------------------------------------------------------------ stepping
     def step(self) -> None:
@@ -135,7 +139,7 @@ class SwarmSim:
             self.ref = self._reference()
             pos, vel, rot, omega = self.state.read(self.data)
             self.ctrl = self.tracker(pos, vel, rot, omega, self.ref)
-            self.data.ctrl[self.scene.actuators] = self.ctrl
+            self.scene.apply_thrusts(self.data, self.ctrl)
         mujoco.mj_step(self.model, self.data)
         self.step_count += 1
         self.t = self.sc.t_start - self.takeoff + self.step_count * self.sc.rates.physics_dt
@@ -316,11 +320,12 @@ def _summary(m: dict, out: Path) -> None:
 
 # ----------------------------------------------------------------------------- single drone
 def fly_single(drone_path, kind: str, speed: float, duration: float, physics_dt: float = 0.002,
-               gains: TrackerGains = TrackerGains(), start_ctrl: np.ndarray | None = None):
+               gains: TrackerGains = TrackerGains(), start_ctrl: np.ndarray | None = None,
+               thrust_mode: str = "actuators"):
     """Fly one drone on a test reference; returns (metrics, log)."""
     drone = load_drone(drone_path)
     start = np.array([0.0, 0.0, 2.0])
-    scene = build_scene(None, drone.path, start[None], physics_dt)
+    scene = build_scene(None, drone.path, start[None], physics_dt, thrust_mode=thrust_mode)
     model, data = scene.model, mujoco.MjData(scene.model)
     tracker = Tracker(drone, 1, gains)
     st = DroneState(scene)
@@ -341,7 +346,7 @@ def fly_single(drone_path, kind: str, speed: float, duration: float, physics_dt:
         f = tracker(pos, vel, rot, om, ref)
         if start_ctrl is not None and k < 50:
             f = start_ctrl[None]
-        data.ctrl[scene.actuators[0]] = f[0]
+        scene.apply_thrusts(data, f)
         mujoco.mj_step(model, data)
         sat += int(tracker.saturated[0])
         logs["pos"][k] = data.qpos[st.qp[0, :3]]

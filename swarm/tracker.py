@@ -54,38 +54,43 @@ class Tracker:
         self.alloc_inv = np.linalg.inv(drone.allocation)
         self.fmin, self.fmax = drone.thrust_min, drone.thrust_max
         self.saturated = np.zeros(n, dtype=bool)
-        self.cos_tilt = np.cos(np.radians(gains.max_tilt_deg))
+        self.tan_tilt = np.tan(np.radians(gains.max_tilt_deg))
+        self._rd = np.zeros((n, 3, 3))
+        self._wd = np.zeros((n, 3))
 
     def __call__(self, pos, vel, rot, omega, ref: Reference) -> np.ndarray:
         """Rotor thrusts (N, 4) from the state: pos, vel (N, 3) world; rot (N, 3, 3); omega (N, 3) body."""
         dm = self.drone
         acc = ref.acc - self.kp * (pos - ref.pos) - self.kd * (vel - ref.vel)
         acc[:, 2] += GRAVITY
-        # keep the thrust direction within max tilt and pointing up
-        acc[:, 2] = np.maximum(acc[:, 2], 0.1 * GRAVITY)
-        horiz = np.linalg.norm(acc[:, :2], axis=1)
-        lim = acc[:, 2] * np.tan(np.arccos(self.cos_tilt))
-        scale = np.where(horiz > lim, lim / np.maximum(horiz, 1e-9), 1.0)
-        acc[:, :2] *= scale[:, None]
+        # keep the thrust direction within the tilt limit and pointing up
+        np.maximum(acc[:, 2], 0.1 * GRAVITY, out=acc[:, 2])
+        horiz = np.sqrt(acc[:, 0] ** 2 + acc[:, 1] ** 2)
+        lim = acc[:, 2] * self.tan_tilt
+        acc[:, :2] *= np.minimum(1.0, lim / np.maximum(horiz, 1e-9))[:, None]
         force = dm.mass * acc
-        zb = force / np.linalg.norm(force, axis=1, keepdims=True)
-        xc = np.stack([np.cos(ref.yaw), np.sin(ref.yaw), np.zeros(self.n)], axis=1)
-        yb = np.cross(zb, xc)
-        yb /= np.linalg.norm(yb, axis=1, keepdims=True)
-        xb = np.cross(yb, zb)
-        rd = np.stack([xb, yb, zb], axis=2)  # columns
-        thrust = np.einsum("ni,ni->n", force, rot[:, :, 2])
-        # desired body rates from the jerk feed-forward: h = m/T (j - (z.j) z)
-        tmag = np.maximum(np.linalg.norm(force, axis=1), 1e-6)
-        h = dm.mass / tmag[:, None] * (ref.jerk - np.einsum("ni,ni->n", zb, ref.jerk)[:, None] * zb)
-        wd = np.stack([-np.einsum("ni,ni->n", h, yb), np.einsum("ni,ni->n", h, xb), np.zeros(self.n)], axis=1)
-        # attitude error on SO(3)
-        e = np.einsum("nji,njk->nik", rd, rot) - np.einsum("nji,njk->nik", rot, rd)
-        eR = 0.5 * np.stack([e[:, 2, 1], e[:, 0, 2], e[:, 1, 0]], axis=1)
-        wd_b = np.einsum("nji,njk,nk->ni", rot, rd, wd)
-        ew = omega - wd_b
-        jw = dm.inertia * omega
-        torque = -self.kR * eR - self.kw * ew + np.cross(omega, jw)
+        fnorm = np.sqrt((force * force).sum(axis=1))
+        zb = force / fnorm[:, None]
+        # x_c = (cos yaw, sin yaw, 0); y_b = z_b x x_c / |.|; x_b = y_b x z_b
+        cy, sy = np.cos(ref.yaw), np.sin(ref.yaw)
+        rd = self._rd  # columns x_b, y_b, z_b
+        yb = rd[:, :, 1]
+        yb[:, 0], yb[:, 1], yb[:, 2] = -zb[:, 2] * sy, zb[:, 2] * cy, zb[:, 0] * sy - zb[:, 1] * cy
+        yb /= np.sqrt((yb * yb).sum(axis=1))[:, None]
+        rd[:, :, 2] = zb
+        xb = rd[:, :, 0]
+        xb[:] = _cross(yb, zb)
+        thrust = (force * rot[:, :, 2]).sum(axis=1)
+        # desired body rates from the jerk feed-forward: h = m/|F| (j - (z.j) z)
+        h = (dm.mass / fnorm)[:, None] * (ref.jerk - (zb * ref.jerk).sum(axis=1)[:, None] * zb)
+        wd = self._wd
+        wd[:, 0], wd[:, 1] = -(h * yb).sum(axis=1), (h * xb).sum(axis=1)
+        # attitude error on SO(3): e_R = vee(R_d^T R - R^T R_d) / 2
+        m1 = rd.transpose(0, 2, 1) @ rot
+        e = m1 - m1.transpose(0, 2, 1)
+        eR = 0.5 * e.reshape(-1, 9)[:, [7, 2, 3]]  # vee: (e21, e02, e10)
+        wd_b = (m1.transpose(0, 2, 1) @ wd[:, :, None])[:, :, 0]  # R^T R_d w_d
+        torque = -self.kR * eR - self.kw * (omega - wd_b) + _cross(omega, dm.inertia * omega)
         return self._allocate(thrust, torque)
 
     def _allocate(self, thrust, torque) -> np.ndarray:
@@ -106,10 +111,16 @@ class Tracker:
     @staticmethod
     def _max_scale(base, delta, lo, hi):
         """Largest s in [0, 1] with lo <= base + s delta <= hi for every rotor."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            up = np.where(delta > 0, (hi - base) / delta, np.inf)
-            dn = np.where(delta < 0, (lo - base) / delta, np.inf)
-        return np.clip(np.minimum(up.min(axis=1), dn.min(axis=1)), 0.0, 1.0)
+        room = np.where(delta > 0, hi - base, lo - base)  # signed room in the direction of delta
+        mag = np.abs(delta)
+        s = np.where(mag > 1e-12, np.abs(room) / np.maximum(mag, 1e-12), np.inf)
+        s = np.where(room * delta >= 0, s, 0.0)  # already outside in that direction
+        return np.clip(s.min(axis=1), 0.0, 1.0)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays."""
+    return a[:, [1, 2, 0]] * b[:, [2, 0, 1]] - a[:, [2, 0, 1]] * b[:, [1, 2, 0]]
 
 
 # ----------------------------------------------------------------------------- swarm track
@@ -122,11 +133,10 @@ def test_reference(kind: str, t: np.ndarray, speed: float, start: np.ndarray):
     elif kind in ("circle", "figure8"):
         radius = 2.0
         w = speed / radius
-        ramp = np.clip(t / 2.0, 0, 1)  # 2 s spin-up of the phase rate, smooth in position
-        ph = w * (t - 1.0) * np.where(t < 2, 0, 1) + np.where(t < 2, w * t ** 2 / 4.0, 0.0)
+        # phase: a 2 s spin-up of the rate (ph = w t^2 / 4), then constant rate w
+        ph = np.where(t < 2, w * t ** 2 / 4.0, w * (t - 1.0))
         dph = np.where(t < 2, w * t / 2.0, w)
         ddph = np.where(t < 2, w / 2.0, 0.0)
-        del ramp
         if kind == "circle":
             c, s = np.cos(ph), np.sin(ph)
             pos[:, 0] += radius * (c - 1)

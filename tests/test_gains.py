@@ -22,7 +22,7 @@ def test_lmis_hold_and_closed_loops_are_hurwitz(m):
     assert np.linalg.eigvals(A + B @ g.K).real.max() < -0.99
     assert np.linalg.eigvals(companion(g.beta)).real.max() < 0
     lam = np.linalg.eigvalsh(PAPER_OFF.T @ PAPER_OFF).min()
-    assert g.c1 > max(1, 1 / lam)
+    assert g.c1 > max(1, 1 / lam)  # default law follower1 (Omega_hat)
     assert g.c2 >= 4 * 1.5 * g.gamma_u * (1 - 1e-12)  # c2 >= n_l sigma gamma_u
 
 
@@ -40,3 +40,11 @@ def test_unobservable_output_is_refused():
 def test_overrides_are_reported_against_bounds():
     g = design_gains(Integrator.positions(2), PAPER_OFF, np.linalg.solve(PAPER_OFF, PAPER_OFL), c1=3.0, c2=10.0)
     assert g.c1 == 3.0 and g.c2 == 10.0 and g.details["c2_bound"] > 0
+
+
+def test_c1_bound_depends_on_the_law():
+    sig = np.linalg.solve(PAPER_OFF, PAPER_OFL)
+    lam = np.linalg.eigvalsh(PAPER_OFF.T @ PAPER_OFF).min()
+    hat = design_gains(Integrator.positions(2), PAPER_OFF, sig, law="follower1")
+    bar = design_gains(Integrator.positions(2), PAPER_OFF, sig, law="follower")
+    assert hat.details["c1_bound"] == pytest.approx(max(1, 1 / lam)) and bar.details["c1_bound"] == 1.0

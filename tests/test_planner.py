@@ -67,9 +67,10 @@ def test_same_seed_same_numbers():
 def test_linear_cost_sparse_coupling():
     """A 100-agent lattice formation uses sparse coupling and steps without densifying."""
     from swarm.lattice import lattice_formation
-    r, nb, leaders = lattice_formation(100, seed=0)
-    fm = follower_matrix(r, nb, leaders)
-    assert fm.localizable
+    r, nb, leaders, w = lattice_formation(100, seed=0)
+    fm = follower_matrix(r, nb, leaders, weights=w)
+    assert fm.localizable and fm.condition < 100
+    assert np.abs(fm.sigma_matrix).max() <= 1 + 1e-12  # barycentric coordinates in the leaders
     ag = Integrator.positions(2)
     g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, c2=1.0)
     keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), r[list(fm.leaders)])]
@@ -79,3 +80,28 @@ def test_linear_cost_sparse_coupling():
     assert sp.issparse(pl.W)
     pl.run(0.05)
     assert np.isfinite(pl.X).all()
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_fused_and_stagewise_rk4_agree(law):
+    """The dense fused step is the same RK4 arithmetic as the stage-wise one (exact sgn, noise on).
+
+    (With a thin boundary layer the sampled loop chatters chaotically inside it, so rounding-level
+    differences grow; with the exact sgn both paths are piecewise linear and agree to rounding.)
+    """
+    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
+    ag = Integrator.positions(3)
+    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=20.0)
+    keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4]),
+            Keyframe(2.0, 0.8, rotation_from_rpy(10, 0, 20), np.array([1.0, 0, 0]), PAPER_R[:4] * 0.9)]
+    sch = Schedule(keys, [0, 0, 0], smoothness=3)
+    x0 = np.random.default_rng(3).normal(size=(7, 9))
+    out = []
+    for fused in (True, False):
+        cfg = PlannerConfig(law=law, dt=2e-3, noise_sigma=0.01, fused=fused)
+        pl = Planner(fm, ag, g, sch, x0, cfg, rng=np.random.default_rng(9))
+        assert (pl._fused is not None) == fused
+        t, x, u = pl.run(1.0, log_every=10)
+        out.append((x, u))
+    np.testing.assert_allclose(out[0][0], out[1][0], atol=1e-9)
+    np.testing.assert_allclose(out[0][1], out[1][1], atol=1e-7)

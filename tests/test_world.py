@@ -102,3 +102,12 @@ def test_scene_has_corridor_cameras_and_named_drones():
     assert scene.n_drones == 7 and m.nu == 28
     assert {"slit-wall", "window-wall", "slot-wall"} <= set(scene.wall_of_geom.values())
     assert m.actuator(int(scene.actuators[3, 0])).name == "d3/thrust1"
+
+
+@pytest.mark.parametrize("path", MODELS, ids=["f450", "quad550"])
+def test_wrench_mode_flies_like_the_actuators(path):
+    """Large swarms apply the rotor wrench through xfrc_applied: the same flight as the motors."""
+    a, la = fly_single(path, "figure8", 3.0, 4.0, thrust_mode="actuators")
+    b, lb = fly_single(path, "figure8", 3.0, 4.0, thrust_mode="wrench")
+    np.testing.assert_allclose(la["pos"], lb["pos"], atol=1e-6)
+    np.testing.assert_allclose(la["ctrl"], lb["ctrl"], atol=1e-4)

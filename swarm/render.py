@@ -83,12 +83,24 @@ def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, 
     model, data = sim.model, sim.data
     cams = ("chase", "side", "top") if camera == "grid" else (camera,)
     w, h = (width // 2, height // 2) if camera == "grid" else (width, height)
-    renderer = mujoco.Renderer(model, h, w)
+    fast = quality == "fast"
+    if fast:  # software GL spends most of a frame on the shadow map, reflections and multisampling
+        model.vis.quality.offsamples = 0
+        # and on blending the see-through side walls and ceiling over the whole frame: hide them
+        see_through = [g for g in range(model.ngeom) if model.geom(g).name in
+                       ("corridor:left", "corridor:right", "corridor:ceiling")]
+        model.geom_group[see_through] = 5
+    model.vis.global_.offwidth, model.vis.global_.offheight = w, h  # no larger buffer than the frame
+    renderer = mujoco.Renderer(model, h, w)  # after the settings: they shape its GL context
+    leaders = set(sc.formation.leaders)
+    halo = [np.array([0.95, 0.25, 0.2, 0.45] if i in leaders else [0.2, 0.5, 1.0, 0.45], np.float32)
+            for i in range(sc.formation.n)]
+    try:
+        from PIL import ImageFont
+        font = ImageFont.load_default(size=max(12, h // 30))
+    except (TypeError, OSError):  # older Pillow: fixed-size bitmap font
+        font = None
     opt = mujoco.MjvOption()
-    if quality == "fast":
-        model.vis.quality.shadowsize = 0
-        for i in range(model.nmat):
-            model.mat_reflectance[i] = 0.0
     fm = sc.formation
     edges = [(i, j) for i in fm.followers for j in fm.neighbors[i]]
     n_frames = int(round(sc.duration * fps))
@@ -102,8 +114,11 @@ def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, 
     t0 = _time.perf_counter()
     done = 0
     with atomic_path(output) as tmp:
-        kw = dict(fps=fps, macro_block_size=1, codec="libx264", quality=7) if suffix == ".mp4" else dict(duration=1000 / fps, loop=0)
-        with imageio.get_writer(tmp, format="FFMPEG" if suffix == ".mp4" else "GIF", **kw) as writer:
+        # x264 shares the two cores with the software rasteriser: a fast preset leaves them to GL
+        kw = (dict(fps=fps, macro_block_size=1, codec="libx264", quality=7,
+                   output_params=["-preset", "veryfast" if fast else "medium"])
+              if suffix == ".mp4" else {})
+        with (imageio.get_writer(tmp, format="FFMPEG", **kw) if suffix == ".mp4" else _GifWriter(tmp, fps)) as writer:
             for f in range(n_frames):
                 while sim.step_count < round((f + 1) * steps_per_frame):
                     sim.step()
@@ -115,6 +130,14 @@ def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, 
                 for cam in cams:
                     renderer.update_scene(data, camera=cam, scene_option=opt)
                     scn = renderer.scene
+                    if fast:
+                        scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+                        scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+                    for i, p in enumerate(pos):  # halo: leaders red, followers blue
+                        if scn.ngeom < scn.maxgeom:
+                            mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, [0.45, 0, 0], p,
+                                                np.eye(3).ravel(), halo[i])
+                            scn.ngeom += 1
                     for p in sim.ref.pos:  # ghost targets
                         if scn.ngeom < scn.maxgeom:
                             mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, [0.12, 0, 0], p,
@@ -129,8 +152,8 @@ def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, 
                 frame = tiles[0] if len(tiles) == 1 else np.vstack([np.hstack(tiles[:2]), np.hstack([tiles[2], np.zeros_like(tiles[2])])])
                 img = Image.fromarray(frame)
                 err = float(formation_error(fm, sim.planner.states()[None, :, :1])[0])
-                ImageDraw.Draw(img).text((12, 10), f"t = {sim.t:6.2f} s   {_phase(sc, sim.t)}   formation error {err:.3f} m",
-                                         fill=(255, 255, 255))
+                ImageDraw.Draw(img).text((12, 8), f"t = {sim.t:6.2f} s   {_phase(sc, sim.t)}   formation error {err:.3f} m",
+                                         fill=(255, 255, 255), font=font, stroke_width=1, stroke_fill=(0, 0, 0))
                 writer.append_data(np.asarray(img))
                 done += 1
                 if progress:
@@ -138,6 +161,25 @@ def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, 
     renderer.close()
     wall = _time.perf_counter() - t0
     return {"frames": done, "wall_time_s": wall, "fps_rendered": done / wall, "path": str(output)}
+
+
+class _GifWriter:
+    """GIF for embedding: frames quantised to a 64-colour palette, written by Pillow at the end."""
+
+    def __init__(self, path: Path, fps: int):
+        self.path, self.fps, self.frames = path, fps, []
+
+    def __enter__(self):
+        return self
+
+    def append_data(self, frame: np.ndarray) -> None:
+        from PIL import Image
+        self.frames.append(Image.fromarray(frame).quantize(colors=64, method=Image.Quantize.MEDIANCUT))
+
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None and self.frames:
+            self.frames[0].save(self.path, format="GIF", save_all=True, append_images=self.frames[1:],
+                                duration=round(1000 / self.fps), loop=0, optimize=True)
 
 
 def cli_render(args) -> int:

@@ -62,12 +62,14 @@ def bench_physics() -> None:
         z = np.zeros((n, 3))
         ref = Reference(pos=pos, vel=z, acc=z, jerk=z, yaw=np.zeros(n))
         steps = max(200, 20000 // n)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            p, v, r, w = st.read(d)
-            scene.apply_thrusts(d, tr(p, v, r, w, ref))
-            mujoco.mj_step(scene.model, d)
-        per = (time.perf_counter() - t0) / steps
+        from .threads import single_blas_thread
+        with single_blas_thread():
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                p, v, r, w = st.read(d)
+                scene.apply_thrusts(d, tr(p, v, r, w, ref))
+                mujoco.mj_step(scene.model, d)
+            per = (time.perf_counter() - t0) / steps
         base = base or per / n
         print(f"physics+tracker N={n:4d}: {per * 1e3:.3f} ms/step, {per / n * 1e6:.2f} us per drone-step "
               f"({per / n / base:.2f}x of N=7), {0.002 / per:.1f}x real time at 2 ms")
@@ -76,10 +78,11 @@ def bench_physics() -> None:
 def bench_run() -> None:
     from .sim import SwarmSim, simulate
     from . import scenario
-    sc = scenario.load("paper")
-    res = simulate(SwarmSim(sc))
-    print(f"run paper in physics (7 drones, no rendering): {res.metrics['wall_time_s']:.2f} s wall for "
-          f"{res.metrics['sim_time_s']:.0f} s, {res.metrics['real_time_factor']:.1f}x real time")
+    for name in ("paper", "swarm70"):
+        res = simulate(SwarmSim(scenario.load(name)))
+        m = res.metrics
+        print(f"run {name} in physics ({m['n_drones']} drones, no rendering): {m['wall_time_s']:.2f} s wall for "
+              f"{m['sim_time_s']:.0f} s, {m['real_time_factor']:.1f}x real time, success {m['success']}")
 
 
 def bench_render() -> None:
@@ -91,8 +94,11 @@ def bench_render() -> None:
     sc = scenario.load("paper")
     for w, h in ((640, 360), (1280, 720)):
         with tempfile.TemporaryDirectory() as d:
-            res = render_scenario(sc, Path(d) / "b.mp4", width=w, height=h, fps=30, duration=2.0, progress=False)
-        print(f"render fast {w}x{h} ({gl}): {res['fps_rendered']:.1f} frames/s (physics included)")
+            res = render_scenario(sc, Path(d) / "b.mp4", width=w, height=h, fps=30, duration=4.0, progress=False)
+        print(f"render fast {w}x{h} ({gl}): {res['fps_rendered']:.1f} frames/s (physics and encoding included)")
+    with tempfile.TemporaryDirectory() as d:
+        res = render_scenario(sc, Path(d) / "demo.mp4", width=1280, height=720, fps=30, progress=False)
+    print(f"render whole paper demo 1280x720 30 fps ({res['frames']} frames): {res['wall_time_s']:.1f} s wall")
 
 
 def cli_bench(args) -> int:

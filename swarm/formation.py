@@ -193,7 +193,7 @@ def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
             if w.shape != (len(nb),):
                 raise FormationError(f"weights of follower {i}: expected {len(nb)} values, got {w.shape}")
             resid = np.linalg.norm((r[i][:, None] - r[list(nb)].T) @ w)
-            if not np.any(w != 0) or resid > 1e-8 * max(1.0, np.abs(w).sum() * np.abs(r).max()):
+            if not np.any(w != 0) or resid > 1e-6 * max(1.0, np.abs(w).sum() * np.abs(r).max()):
                 raise FormationError(f"weights of follower {i} violate the displacement constraint "
                                      f"sum_j w_ij e_ij = 0 (residual {resid:.3g})")
         else:

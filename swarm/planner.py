@@ -211,14 +211,16 @@ class Planner:
 
     def run(self, t_end: float, log_every: int = 1):
         """Step to ``t_end``; returns (times (T,), states (T, n, m, 3), inputs (T, n, 3))."""
+        from .threads import single_blas_thread
         steps = int(round((t_end - self.t) / self.config.dt))
         times, xs, us = [self.t], [self.states()], [self.inputs()]
-        for k in range(steps):
-            self.step()
-            if (k + 1) % log_every == 0 or k == steps - 1:
-                times.append(self.t)
-                xs.append(self.states())
-                us.append(self.inputs())
+        with single_blas_thread():
+            for k in range(steps):
+                self.step()
+                if (k + 1) % log_every == 0 or k == steps - 1:
+                    times.append(self.t)
+                    xs.append(self.states())
+                    us.append(self.inputs())
         return np.array(times), np.array(xs), np.array(us)
 
 

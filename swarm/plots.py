@@ -59,12 +59,9 @@ def plot_run(run_dir: Path, out: Path) -> list[Path]:
     ax.legend(loc="upper left")
     save(fig, FIGURES[0])
 
-    # 2. planner tracking errors ||p_i - p_i*|| (log scale)
-    plan_p = log["plan_x"][:, :, 0]
-    L = sc.length_scale if sc else 1.0
-    alt = sc.altitude if sc else 0.0
-    star = (log["ref_star"] - [0, 0, alt]) / L
-    e = np.linalg.norm(plan_p - star, axis=-1)
+    # 2. planner tracking errors ||p_i - p_i*|| (log scale); the drones' references are the
+    # planner agents propagated exactly to the logged physics time, so they are compared there
+    e = np.linalg.norm(log["ref_pos"] - log["ref_star"], axis=-1) / (sc.length_scale if sc else 1.0)
     fig, ax = plt.subplots(figsize=(8, 4))
     for i in range(n):
         ax.semilogy(t, np.maximum(e[:, i], 1e-12), color=colors[i], lw=1, label=f"agent {i + 1}")

@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -62,105 +63,181 @@ def _phase(sc, t: float) -> str:
     return "take-off" if t < keys[0].t else "final"
 
 
+@dataclass(frozen=True)
+class _Job:
+    """What the render worker needs: the compiled scene as MJCF plus the drawing options."""
+
+    xml: str
+    width: int
+    height: int
+    cams: tuple
+    fast: bool
+    fps: int
+    path: str
+    suffix: str
+    leaders: tuple
+    edges: tuple
+
+
 def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, height: int = 720, fps: int = 30,
                     quality: str = "fast", duration: float | None = None, drone=None, progress: bool = True) -> dict:
-    import imageio.v2 as imageio
-    import mujoco
-    from dataclasses import replace
-    from PIL import Image, ImageDraw
-    from .io import atomic_path
-    from .sim import SwarmSim, _progress
+    """Run the scenario and write its video; returns frames, wall time and frames per second.
 
+    The physics runs here; a worker process (spawned fresh for each video) owns the GL context
+    and the encoder and is fed one state per frame, so physics and drawing overlap on the two
+    cores and every video starts from a clean GL context.
+    """
+    import multiprocessing as mp
+    import time as _time
+    from dataclasses import replace
+    import mujoco
+    from .io import atomic_path
+    from .planner import formation_error
+    from .sim import SwarmSim, _progress
+    from .threads import single_blas_thread
+
+    from .cli import UsageError
     if camera not in CAMERAS:
-        from .cli import UsageError
         raise UsageError(f"--camera {camera!r}: choose one of {', '.join(CAMERAS)}")
     if quality not in ("fast", "high"):
-        from .cli import UsageError
         raise UsageError(f"--quality {quality!r}: choose fast or high")
+    suffix = output.suffix.lower()
+    if suffix not in (".mp4", ".gif"):
+        raise UsageError(f"{output}: the video must end in .mp4 or .gif")
+    if width < 16 or height < 16 or width > 3840 or height > 2160 or fps < 1:
+        raise UsageError(f"video size {width}x{height} at {fps} fps is out of range (16x16 .. 3840x2160, fps >= 1)")
     if duration is not None:
         sc = replace(sc, duration=min(duration, sc.duration))
     sim = SwarmSim(sc, drone=drone)
     model, data = sim.model, sim.data
     cams = ("chase", "side", "top") if camera == "grid" else (camera,)
     w, h = (width // 2, height // 2) if camera == "grid" else (width, height)
-    fast = quality == "fast"
-    if fast:  # software GL spends most of a frame on the shadow map, reflections and multisampling
-        model.vis.quality.offsamples = 0
-        # and on blending the see-through side walls and ceiling over the whole frame: hide them
-        see_through = [g for g in range(model.ngeom) if model.geom(g).name in
-                       ("corridor:left", "corridor:right", "corridor:ceiling")]
-        model.geom_group[see_through] = 5
-    model.vis.global_.offwidth, model.vis.global_.offheight = w, h  # no larger buffer than the frame
-    renderer = mujoco.Renderer(model, h, w)  # after the settings: they shape its GL context
-    leaders = set(sc.formation.leaders)
-    halo = [np.array([0.95, 0.25, 0.2, 0.45] if i in leaders else [0.2, 0.5, 1.0, 0.45], np.float32)
-            for i in range(sc.formation.n)]
-    try:
-        from PIL import ImageFont
-        font = ImageFont.load_default(size=max(12, h // 30))
-    except (TypeError, OSError):  # older Pillow: fixed-size bitmap font
-        font = None
-    opt = mujoco.MjvOption()
     fm = sc.formation
-    edges = [(i, j) for i in fm.followers for j in fm.neighbors[i]]
     n_frames = int(round(sc.duration * fps))
     steps_per_frame = 1.0 / (fps * sc.rates.physics_dt)
-    suffix = output.suffix.lower()
-    if suffix not in (".mp4", ".gif"):
-        from .cli import UsageError
-        raise UsageError(f"{output}: the video must end in .mp4 or .gif")
-    from .planner import formation_error
-    import time as _time
+    ctx = mp.get_context("spawn")  # a fresh interpreter: MUJOCO_GL is read before mujoco loads
+    frames = ctx.Queue(maxsize=8)
+    result = ctx.Queue()
     t0 = _time.perf_counter()
-    done = 0
     with atomic_path(output) as tmp:
-        # x264 shares the two cores with the software rasteriser: a fast preset leaves them to GL
-        kw = (dict(fps=fps, macro_block_size=1, codec="libx264", quality=7,
-                   output_params=["-preset", "veryfast" if fast else "medium"])
-              if suffix == ".mp4" else {})
-        with (imageio.get_writer(tmp, format="FFMPEG", **kw) if suffix == ".mp4" else _GifWriter(tmp, fps)) as writer:
-            for f in range(n_frames):
-                while sim.step_count < round((f + 1) * steps_per_frame):
-                    sim.step()
-                pos = data.qpos[sim.state.qp[:, :3]]
-                data.mocap_pos[sim.scene.centroid_mocap] = pos.mean(axis=0)
+        job = _Job(xml=sim.scene.spec.to_xml(), width=w, height=h, cams=cams, fast=quality == "fast", fps=fps,
+                   path=str(tmp), suffix=suffix, leaders=tuple(fm.leaders),
+                   edges=tuple((i, j) for i in fm.followers for j in fm.neighbors[i]))
+        worker = ctx.Process(target=_worker, args=(job, frames, result), daemon=True)
+        worker.start()
+        try:
+            with single_blas_thread():
+                for f in range(n_frames):
+                    while sim.step_count < round((f + 1) * steps_per_frame):
+                        sim.step()
+                    pos = data.qpos[sim.state.qp[:, :3]]
+                    err = float(formation_error(fm, sim.planner.states()[None, :, :1])[0])
+                    text = f"t = {sim.t:6.2f} s   {_phase(sc, sim.t)}   formation error {err:.3f} m"
+                    _put(frames, (data.qpos.copy(), pos.mean(axis=0), sim.ref.pos.copy(), text), worker)
+                    if progress:
+                        _progress((f + 1) / n_frames, t0, f"render {output.name}")
+            _put(frames, None, worker)
+            status = result.get(timeout=600)
+            worker.join(timeout=60)
+        except BaseException:
+            worker.terminate()
+            worker.join()
+            raise
+        if status != "ok":
+            raise RuntimeError(f"render worker failed: {status}")
+    wall = _time.perf_counter() - t0
+    return {"frames": n_frames, "wall_time_s": wall, "fps_rendered": n_frames / wall, "path": str(output)}
+
+
+def _put(q, item, worker) -> None:
+    """Queue a frame, failing fast if the worker died."""
+    import queue
+    while True:
+        try:
+            q.put(item, timeout=1.0)
+            return
+        except queue.Full:
+            if not worker.is_alive():
+                raise RuntimeError("render worker exited early") from None
+
+
+def _worker(job: _Job, frames, result) -> None:
+    """Render process: rebuild the model, draw each queued state, encode the video."""
+    try:
+        import imageio.v2 as imageio
+        import mujoco
+        from PIL import Image, ImageDraw, ImageFont
+        model = mujoco.MjModel.from_xml_string(job.xml)
+        data = mujoco.MjData(model)
+        if job.fast:  # software GL spends most of a frame on shadows, reflections, multisampling
+            model.vis.quality.offsamples = 0
+            model.vis.quality.shadowsize = 1
+            # and on blending the see-through side walls and ceiling over the whole frame: hide them
+            see_through = [g for g in range(model.ngeom) if model.geom(g).name in
+                           ("corridor:left", "corridor:right", "corridor:ceiling")]
+            model.geom_group[see_through] = 5
+        model.vis.global_.offwidth, model.vis.global_.offheight = job.width, job.height
+        renderer = mujoco.Renderer(model, job.height, job.width)  # after the settings: they shape the context
+        opt = mujoco.MjvOption()
+        n = int(np.sum(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE))  # one free joint a drone
+        halo = [np.array([0.95, 0.25, 0.2, 0.45] if i in job.leaders else [0.2, 0.5, 1.0, 0.45], np.float32)
+                for i in range(n)]
+        ghost = np.array([0.2, 1.0, 0.4, 0.35], np.float32)
+        try:
+            font = ImageFont.load_default(size=max(12, job.height // 30))
+        except (TypeError, OSError):  # older Pillow: fixed-size bitmap font
+            font = None
+        mocap = int(model.body_mocapid[model.body("centroid").id])
+        eye = np.eye(3).ravel()
+        if job.suffix == ".mp4":  # x264 shares the cores with the rasteriser: a fast preset
+            writer = imageio.get_writer(job.path, format="FFMPEG", fps=job.fps, macro_block_size=1, codec="libx264",
+                                        quality=7, output_params=["-preset", "veryfast" if job.fast else "medium"])
+        else:
+            writer = _GifWriter(Path(job.path), job.fps)
+        with writer:
+            while (item := frames.get()) is not None:
+                qpos, centre, targets, text = item
+                data.qpos[:] = qpos
+                data.mocap_pos[mocap] = centre
                 mujoco.mj_kinematics(model, data)
                 mujoco.mj_camlight(model, data)
+                pos = _drone_positions(model, data, n)
                 tiles = []
-                for cam in cams:
+                for cam in job.cams:
                     renderer.update_scene(data, camera=cam, scene_option=opt)
                     scn = renderer.scene
-                    if fast:
+                    if job.fast:
                         scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
                         scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
                     for i, p in enumerate(pos):  # halo: leaders red, followers blue
                         if scn.ngeom < scn.maxgeom:
-                            mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, [0.45, 0, 0], p,
-                                                np.eye(3).ravel(), halo[i])
+                            mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, [0.45, 0, 0], p, eye, halo[i])
                             scn.ngeom += 1
-                    for p in sim.ref.pos:  # ghost targets
+                    for p in targets:  # ghost: the planner's target
                         if scn.ngeom < scn.maxgeom:
-                            mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, [0.12, 0, 0], p,
-                                                np.eye(3).ravel(), np.array([0.2, 1.0, 0.4, 0.35], np.float32))
+                            mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, [0.12, 0, 0], p, eye, ghost)
                             scn.ngeom += 1
-                    for i, j in edges:  # neighbour graph
+                    for i, j in job.edges:  # the neighbour graph
                         if scn.ngeom < scn.maxgeom:
                             mujoco.mjv_connector(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_LINE, 2.0, pos[i], pos[j])
                             scn.geoms[scn.ngeom].rgba = [0.3, 0.8, 1.0, 0.8]
                             scn.ngeom += 1
                     tiles.append(renderer.render())
-                frame = tiles[0] if len(tiles) == 1 else np.vstack([np.hstack(tiles[:2]), np.hstack([tiles[2], np.zeros_like(tiles[2])])])
+                frame = tiles[0] if len(tiles) == 1 else np.vstack(
+                    [np.hstack(tiles[:2]), np.hstack([tiles[2], np.zeros_like(tiles[2])])])
                 img = Image.fromarray(frame)
-                err = float(formation_error(fm, sim.planner.states()[None, :, :1])[0])
-                ImageDraw.Draw(img).text((12, 8), f"t = {sim.t:6.2f} s   {_phase(sc, sim.t)}   formation error {err:.3f} m",
-                                         fill=(255, 255, 255), font=font, stroke_width=1, stroke_fill=(0, 0, 0))
+                ImageDraw.Draw(img).text((12, 8), text, fill=(255, 255, 255), font=font, stroke_width=1,
+                                         stroke_fill=(0, 0, 0))
                 writer.append_data(np.asarray(img))
-                done += 1
-                if progress:
-                    _progress(done / n_frames, t0, f"render {output.name}")
-    renderer.close()
-    wall = _time.perf_counter() - t0
-    return {"frames": done, "wall_time_s": wall, "fps_rendered": done / wall, "path": str(output)}
+        result.put("ok")
+    except BaseException as exc:  # report to the parent, which raises
+        result.put(f"{type(exc).__name__}: {exc}")
+
+
+def _drone_positions(model, data, n: int) -> np.ndarray:
+    """World positions (n, 3) of the drones' free bodies."""
+    free = np.flatnonzero(model.jnt_type == 0)[:n]  # mjJNT_FREE joints, in drone order
+    return data.xpos[model.jnt_bodyid[free]]
 
 
 class _GifWriter:

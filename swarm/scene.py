@@ -95,17 +95,20 @@ class Scene:
             data.ctrl[self.actuators] = f
             return
         q = data.qpos[self.drone_qpos[:, None] + np.arange(3, 7)[None, :]]
-        rot = _quat_to_mat(q)
-        wb = f @ self.wrench.T  # (N, 6) body frame
-        data.xfrc_applied[self.drone_bodies, :3] = (rot @ wb[:, :3, None])[:, :, 0]
-        data.xfrc_applied[self.drone_bodies, 3:] = (rot @ wb[:, 3:, None])[:, :, 0]
+        rot = _quat_to_mat(q)  # from qpos: the configuration this mj_step will use (xmat is one step old)
+        wb = (f @ self.wrench.T).reshape(-1, 2, 3)  # (N, [force, torque], 3) in the body frame
+        data.xfrc_applied[self.drone_bodies] = (wb @ rot.transpose(0, 2, 1)).reshape(-1, 6)
 
 
 def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of unit quaternions q (N, 4) = (w, x, y, z)."""
     w, x, y, z = q.T
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], axis=1)
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+    r = np.empty((len(q), 9))
+    r[:, 0], r[:, 1], r[:, 2] = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
+    r[:, 3], r[:, 4], r[:, 5] = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
+    r[:, 6], r[:, 7], r[:, 8] = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
+    return r.reshape(-1, 3, 3)
 
 
 def _materials(spec: mujoco.MjSpec) -> None:

@@ -180,6 +180,12 @@ def _progress(frac: float, t0: float, label: str) -> None:
 
 def simulate(sim: SwarmSim, log_dt: float = 0.02, progress: bool = False, on_log=None) -> RunResult:
     """Run the whole scenario; collect logs, contacts, passages and metrics."""
+    from .threads import single_blas_thread
+    with single_blas_thread():
+        return _simulate(sim, log_dt, progress, on_log)
+
+
+def _simulate(sim: SwarmSim, log_dt: float, progress: bool, on_log) -> RunResult:
     sc = sim.sc
     total = sc.duration + sim.takeoff
     steps = int(round(total / sc.rates.physics_dt))
@@ -193,7 +199,7 @@ def simulate(sim: SwarmSim, log_dt: float = 0.02, progress: bool = False, on_log
     err_sq, err_max, cnt = 0.0, 0.0, 0
     min_clear = np.inf
     min_inter = np.inf
-    logs = {k: [] for k in ("t", "pos", "vel", "quat", "ref_pos", "ref_vel", "plan_x", "plan_u", "ctrl", "ref_star")}
+    logs = {k: [] for k in ("t", "pos", "vel", "quat", "ref_pos", "ref_vel", "plan_t", "plan_x", "plan_u", "ctrl")}
     from .planner import desired_positions
     L = sc.length_scale
     t0 = time.perf_counter()
@@ -211,7 +217,7 @@ def simulate(sim: SwarmSim, log_dt: float = 0.02, progress: bool = False, on_log
         prev_x = x
         sat_count += int(sim.tracker.saturated.sum())
         if k % k_log == 0 or k == steps - 1:
-            ref = sim.ref
+            ref = sim._reference()  # at the logged time (sim.ref is one physics step old)
             e = np.linalg.norm(pos - ref.pos, axis=1)
             if sim.t >= sc.t_start:
                 err_sq += float((e ** 2).sum())
@@ -229,6 +235,7 @@ def simulate(sim: SwarmSim, log_dt: float = 0.02, progress: bool = False, on_log
             logs["quat"].append(sim.data.qpos[sim.state.qp[:, 3:]].copy())
             logs["ref_pos"].append(ref.pos.copy())
             logs["ref_vel"].append(ref.vel.copy())
+            logs["plan_t"].append(sim.planner.t)  # the planner runs up to one planner step ahead
             logs["plan_x"].append(sim.planner.states().copy())
             logs["plan_u"].append(sim.planner.inputs().copy())
             logs["ctrl"].append(sim.ctrl.copy())
@@ -339,21 +346,23 @@ def fly_single(drone_path, kind: str, speed: float, duration: float, physics_dt:
     sat = 0
     warn0 = sum(int(w.number) for w in data.warning)
     t0 = time.perf_counter()
-    for k in range(steps):
-        pos, vel, rot, om = st.read(data)
-        ref = Reference(pos=pos_r[k][None], vel=vel_r[k][None], acc=acc_r[k][None], jerk=jerk_r[k][None],
-                        yaw=np.zeros(1))
-        f = tracker(pos, vel, rot, om, ref)
-        if start_ctrl is not None and k < 50:
-            f = start_ctrl[None]
-        scene.apply_thrusts(data, f)
-        mujoco.mj_step(model, data)
-        sat += int(tracker.saturated[0])
-        logs["pos"][k] = data.qpos[st.qp[0, :3]]
-        logs["vel"][k] = data.qvel[st.qv[0, :3]]
-        logs["ref"][k] = pos_r[k]
-        ctrl_log[k] = f[0]
-        tilt[k] = np.degrees(np.arccos(np.clip(data.xmat[scene.drone_bodies[0]][8], -1, 1)))
+    from .threads import single_blas_thread
+    with single_blas_thread():
+        for k in range(steps):
+            pos, vel, rot, om = st.read(data)
+            ref = Reference(pos=pos_r[k][None], vel=vel_r[k][None], acc=acc_r[k][None], jerk=jerk_r[k][None],
+                            yaw=np.zeros(1))
+            f = tracker(pos, vel, rot, om, ref)
+            if start_ctrl is not None and k < 50:
+                f = start_ctrl[None]
+            scene.apply_thrusts(data, f)
+            mujoco.mj_step(model, data)
+            sat += int(tracker.saturated[0])
+            logs["pos"][k] = data.qpos[st.qp[0, :3]]
+            logs["vel"][k] = data.qvel[st.qv[0, :3]]
+            logs["ref"][k] = pos_r[k]
+            ctrl_log[k] = f[0]
+            tilt[k] = np.degrees(np.arccos(np.clip(data.xmat[scene.drone_bodies[0]][8], -1, 1)))
     wall = time.perf_counter() - t0
     err = np.linalg.norm(logs["pos"] - logs["ref"], axis=1)
     settle = t > 1.0 if kind != "hover" else t >= 0

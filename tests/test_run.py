@@ -149,3 +149,11 @@ def test_scene_xml_opens_in_mujoco(tmp_path):
     assert main(["scene", "--xml", str(out)]) == 0
     m = mujoco.MjModel.from_xml_path(str(out))
     assert m.nu == 28
+
+
+@pytest.mark.slow
+def test_70_drone_scenario_passes_its_window(tmp_path):
+    assert main(["run", "swarm70", "--out", str(tmp_path), "--quiet"]) == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["n_drones"] == 70 and m["wall_contacts"] == 0 and m["drone_contacts"] == 0
+    assert m["passages"][0]["passed"]

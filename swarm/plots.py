@@ -18,7 +18,14 @@ def plot_run(run_dir: Path, out: Path) -> list[Path]:
     from .io import atomic_path
     from . import scenario as scen
 
-    log = np.load(run_dir / "log.npz")
+    if (run_dir / "log.npz").is_file():  # a physics run
+        log = dict(np.load(run_dir / "log.npz"))
+        physics = True
+    else:  # a planner-only run: the agents are the "drones", their p* the reference
+        tr = np.load(run_dir / "trajectory.npz")
+        p = tr["states"][:, :, 0]
+        log = {"t": tr["t"], "pos": p, "ref_pos": p, "ref_star": tr["reference"], "plan_u": tr["inputs"]}
+        physics = False
     t = log["t"]
     leaders = [0, 1, 2, 3]
     n = log["pos"].shape[1]
@@ -51,11 +58,13 @@ def plot_run(run_dir: Path, out: Path) -> list[Path]:
         from .scene import opening_polygon
         for w in sc.corridor.walls:
             for op in w.openings:
-                poly = np.vstack([opening_polygon(op), opening_polygon(op)[:1]])
-                ax.plot(np.full(5, w.x), poly[:, 0], poly[:, 1], color="tab:orange", lw=2)
+                if physics:  # openings live in world coordinates
+                    poly = np.vstack([opening_polygon(op), opening_polygon(op)[:1]])
+                    ax.plot(np.full(5, w.x), poly[:, 0], poly[:, 1], color="tab:orange", lw=2)
     ax.set_xlabel("x (m)"), ax.set_ylabel("y (m)"), ax.set_zlabel("z (m)")
     ax.set_box_aspect((4, 1, 0.6))
-    ax.set_title("Trajectories of the leaders (red) and followers (blue); openings in orange")
+    ax.set_title("Trajectories of the leaders (red) and followers (blue)" + ("; openings in orange" if physics else
+                                                                             " (planner, paper units)"))
     ax.legend(loc="upper left")
     save(fig, FIGURES[0])
 
@@ -79,6 +88,9 @@ def plot_run(run_dir: Path, out: Path) -> list[Path]:
     axs[0].set_title("Control inputs of the planner's agents (leaders red, followers blue)")
     axs[-1].set_xlabel("t (s)")
     save(fig, FIGURES[2])
+
+    if not physics:
+        return written
 
     # 4. drone-level tracking error
     de = np.linalg.norm(log["pos"] - log["ref_pos"], axis=-1)
@@ -112,9 +124,9 @@ def plot_run(run_dir: Path, out: Path) -> list[Path]:
 
 def cli_plot(args) -> int:
     run = Path(args.run_dir)
-    if not (run / "log.npz").is_file():
+    if not (run / "log.npz").is_file() and not (run / "trajectory.npz").is_file():
         from .cli import UsageError
-        raise UsageError(f"{run}: no log.npz here; run `swarm run --out {run}` first")
+        raise UsageError(f"{run}: no log.npz or trajectory.npz here; run `swarm run --out {run}` first")
     out = Path(args.out) if args.out else run / "figures"
     for p in plot_run(run, out):
         print(f"wrote {p}")

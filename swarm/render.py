@@ -2,8 +2,9 @@
 
 ``MUJOCO_GL`` must be set before ``mujoco`` is first imported: :func:`select_gl` does that
 (``auto`` tries EGL, then OSMesa) and the CLI calls it before anything imports MuJoCo.
-Frames show each drone's planner target as a ghost sphere, the neighbour graph (edges from
-each follower to its neighbours, the directed graph of the paper's Fig. 3d), and a text
+Frames show each drone with a halo (leaders red, followers blue) and a half-second trail, its
+planner target as a ghost sphere, the neighbour graph (edges from each follower to its
+neighbours, the directed graph of the paper's Fig. 3d), the openings' frames, and a text
 overlay with time, maneuver phase and formation error. The video is written to a temporary
 file and renamed at the end, so an interrupted render leaves nothing under the final name.
 """
@@ -115,6 +116,8 @@ def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, 
     fm = sc.formation
     n_frames = int(round(sc.duration * fps))
     steps_per_frame = 1.0 / (fps * sc.rates.physics_dt)
+    trail_len = max(2, fps // 2)  # half a second of each drone's path
+    trail = np.repeat(data.qpos[sim.state.qp[:, :3]][:, None, :], trail_len, axis=1)  # (n, K, 3), newest last
     ctx = mp.get_context("spawn")  # a fresh interpreter: MUJOCO_GL is read before mujoco loads
     frames = ctx.Queue(maxsize=8)
     result = ctx.Queue()
@@ -131,9 +134,10 @@ def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, 
                     while sim.step_count < round((f + 1) * steps_per_frame):
                         sim.step()
                     pos = data.qpos[sim.state.qp[:, :3]]
+                    trail = np.concatenate([trail[:, 1:], pos[:, None]], axis=1)
                     err = float(formation_error(fm, sim.planner.states()[None, :, :1])[0])
                     text = f"t = {sim.t:6.2f} s   {_phase(sc, sim.t)}   formation error {err:.3f} m"
-                    _put(frames, (data.qpos.copy(), pos.mean(axis=0), sim.ref.pos.copy(), text), worker)
+                    _put(frames, (data.qpos.copy(), pos.mean(axis=0), sim.ref.pos.copy(), trail.copy(), text), worker)
                     if progress:
                         _progress((f + 1) / n_frames, t0, f"render {output.name}")
             _put(frames, None, worker)
@@ -163,6 +167,10 @@ def _put(q, item, worker) -> None:
 
 def _worker(job: _Job, frames, result) -> None:
     """Render process: rebuild the model, draw each queued state, encode the video."""
+    import signal
+    # terminate() sends SIGTERM: leave through the writer's close, which waits for ffmpeg, so no
+    # encoder outlives the parent's clean-up of the temporary file
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
     try:
         import imageio.v2 as imageio
         import mujoco
@@ -196,7 +204,7 @@ def _worker(job: _Job, frames, result) -> None:
             writer = _GifWriter(Path(job.path), job.fps)
         with writer:
             while (item := frames.get()) is not None:
-                qpos, centre, targets, text = item
+                qpos, centre, targets, trail, text = item
                 data.qpos[:] = qpos
                 data.mocap_pos[mocap] = centre
                 mujoco.mj_kinematics(model, data)
@@ -217,6 +225,14 @@ def _worker(job: _Job, frames, result) -> None:
                         if scn.ngeom < scn.maxgeom:
                             mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, [0.12, 0, 0], p, eye, ghost)
                             scn.ngeom += 1
+                    k_len = trail.shape[1]
+                    for i in range(n):  # trails, fading out
+                        for k in range(k_len - 1):
+                            if scn.ngeom < scn.maxgeom:
+                                mujoco.mjv_connector(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_LINE, 3.0,
+                                                     trail[i, k], trail[i, k + 1])
+                                scn.geoms[scn.ngeom].rgba = [*halo[i][:3], 0.8 * (k + 1) / k_len]
+                                scn.ngeom += 1
                     for i, j in job.edges:  # the neighbour graph
                         if scn.ngeom < scn.maxgeom:
                             mujoco.mjv_connector(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_LINE, 2.0, pos[i], pos[j])

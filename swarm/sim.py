@@ -101,7 +101,7 @@ class SwarmSim:
         """Drone references (world frame) at the current time."""
         sc = self.sc
         m = self.m
-        if self.t < self.planner.t - 1e-12 and self.takeoff > 0:  # take-off: climb to the first reference
+        if self.t < sc.t_start - 1e-12:  # take-off: climb to the first reference (the planner waits)
             from .maneuver import smoothstep
             s = smoothstep(3)
             tau = np.clip((self.t - (sc.t_start - self.takeoff)) / self.takeoff, 0, 1)

@@ -80,3 +80,30 @@ def test_plot_writes_every_figure(tmp_path):
     for f in FIGURES:
         p = tmp_path / "fig" / f
         assert p.is_file() and p.stat().st_size > 10_000
+
+
+@pytest.mark.render
+def test_interrupted_render_leaves_no_file(tmp_path):
+    import signal
+    import time
+    out = tmp_path / "v.mp4"
+    p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "render", "-o", str(out), "--duration", "20",
+                          "--width", "320", "--height", "180"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(tmp_path.glob(".v.*")):  # wait until the video is being written
+        time.sleep(0.2)
+    assert list(tmp_path.glob(".v.*")), "the render never started writing"
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    p.wait(timeout=60)
+    time.sleep(0.5)
+    assert p.returncode != 0
+    assert not out.exists()
+    assert not list(tmp_path.iterdir())  # no temporary either
+
+
+def test_plot_planner_only_run(tmp_path):
+    assert main(["run", "--planner-only", "--out", str(tmp_path), "--quiet"]) == 0
+    assert main(["plot", str(tmp_path)]) == 0
+    for f in ("trajectories.png", "tracking_errors.png", "control_inputs.png"):
+        assert (tmp_path / "figures" / f).stat().st_size > 10_000

@@ -157,3 +157,35 @@ def test_70_drone_scenario_passes_its_window(tmp_path):
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["n_drones"] == 70 and m["wall_contacts"] == 0 and m["drone_contacts"] == 0
     assert m["passages"][0]["passed"]
+
+
+@pytest.mark.slow
+def test_the_nominal_shape_hits_the_flat_slit(tmp_path):
+    # the first coplanar keyframe keeps the nominal 3-D shape instead
+    text = PAPER.replace(f"shape = {FLAT}", 'shape = "nominal"', 1)
+    assert text != PAPER
+    rc = main(["run", _scenario(tmp_path, text), "--out", str(tmp_path / "o"), "--quiet"])
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    by = {p["name"]: p for p in m["passages"]}
+    assert rc == 1 and not by["flat-slit"]["passed"]
+    assert any(c.get("wall") == "slit-wall" for c in m["contacts"])
+
+
+@pytest.mark.slow
+def test_the_tilted_slot_needs_the_roll(tmp_path):
+    text = PAPER.replace("rpy_deg = [30, 0, 0]", "rpy_deg = [0, 0, 0]")
+    assert text != PAPER
+    rc = main(["run", _scenario(tmp_path, text), "--out", str(tmp_path / "o"), "--quiet"])
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    by = {p["name"]: p for p in m["passages"]}
+    assert rc == 1 and by["single-file-window"]["passed"] and not by["tilted-slot"]["passed"]
+
+
+@pytest.mark.slow
+def test_start_from_the_ground_with_takeoff(tmp_path):
+    text = PAPER.replace('start = "hover"', 'start = "ground"\ntakeoff_time = 4.0')
+    assert text != PAPER
+    assert main(["run", _scenario(tmp_path, text), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    log = np.load(tmp_path / "o" / "log.npz")
+    assert log["t"][0] < -3.0 - 3.9  # the clock started 4 s before the maneuver
+    assert log["pos"][0, :, 2].max() < 0.2  # on the floor at first

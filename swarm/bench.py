@@ -25,6 +25,7 @@ def bench_planner() -> None:
     sc = scenario.load("paper")
     for dt in (1e-3, 4e-3):
         pl = build.make_planner(sc, np.random.default_rng(0), dt=dt)
+        pl.step()  # warm-up: loads the compiled kernels (a one-off per process)
         t0 = time.perf_counter()
         pl.run(pl.t + 20.0, log_every=1000)
         w = time.perf_counter() - t0
@@ -37,6 +38,7 @@ def bench_planner() -> None:
         keys = [Keyframe(0.0, 1.0, np.eye(3), np.array([6.0, 0, 0]), r[list(fm.leaders)])]
         x0 = np.hstack([r, np.zeros((n, 9))])
         p = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 4), x0, PlannerConfig(law="follower", dt=1e-3))
+        p.step()  # warm-up
         t0 = time.perf_counter()
         p.run(2.0, log_every=1000)
         wall = time.perf_counter() - t0
@@ -61,6 +63,7 @@ def bench_physics() -> None:
         tr, st = Tracker(dm, n), DroneState(scene)
         z = np.zeros((n, 3))
         ref = Reference(pos=pos, vel=z, acc=z, jerk=z, yaw=np.zeros(n))
+        tr(*st.read(d), ref)  # warm-up: loads the compiled tracker
         steps = max(200, 20000 // n)
         from .threads import single_blas_thread
         with single_blas_thread():

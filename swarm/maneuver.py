@@ -125,13 +125,19 @@ class Broadcast:
     """What the first leader sends to the other leaders: jets of a, Q, b, g_l.
 
     Shapes (K+1 Taylor coefficients, T times): scale (K+1, T), rotation (K+1, T, 3, 3),
-    translation (K+1, T, 3), shape (K+1, T, n_l, 3).
+    translation (K+1, T, 3), shape (K+1, T, n_l, 3). The rotation also comes factored,
+    Q = Q_k (I + sin(phi) U + (1 - cos(phi)) U^2): the segment's start ``q0`` (T, 3, 3), its
+    unit axis ``axis`` (T, 3) and the jets ``sin``, ``cos`` of phi (K+1, T).
     """
 
     scale: np.ndarray
     rotation: np.ndarray
     translation: np.ndarray
     shape: np.ndarray
+    q0: np.ndarray
+    axis: np.ndarray
+    sin: np.ndarray
+    cos: np.ndarray
 
 
 class Schedule:
@@ -241,6 +247,9 @@ class Schedule:
         # rotation: Q_k (I + sin(phi) U + (1 - cos(phi)) U^2), phi = theta * s
         rot = np.zeros((k1, t.size, 3, 3))
         q0 = np.array([k.rotation for k in kf])[seg]
+        axes = np.tile([0.0, 0.0, 1.0], (t.size, 1))
+        sn, cs = np.zeros((k1, t.size)), np.zeros((k1, t.size))
+        cs[0] = 1.0
         if len(kf) > 1:
             axes = np.array([ax for ax, _ in self._rel])[seg]
             theta = np.array([ang for _, ang in self._rel])[seg]
@@ -257,7 +266,7 @@ class Schedule:
             rot = q0[None] @ rel
         else:
             rot[0] = q0
-        return Broadcast(scale=scale, rotation=rot, translation=trans, shape=shape)
+        return Broadcast(scale=scale, rotation=rot, translation=trans, shape=shape, q0=q0, axis=axes, sin=sn, cos=cs)
 
     def desired(self, t, order: int, shape_all: np.ndarray | None = None) -> np.ndarray:
         """Jets of p* (order+1, T, n_l, 3) for the leaders, or for the given full shape.
@@ -274,6 +283,18 @@ def leader_targets(msg: Broadcast, shape: np.ndarray | None = None) -> np.ndarra
     Returns (K+1, T, n_l, 3) Taylor coefficients.
     """
     g = msg.shape if shape is None else shape
-    qg = jet_mul(msg.rotation, g, lambda q, x: x @ q.transpose(0, 2, 1))
-    aqg = jet_mul(msg.scale, qg, lambda a, x: a[:, None, None] * x)
-    return aqg + msg.translation[:, :, None, :]
+    # Q g = Q_k (g + sin(phi) u x g + (1 - cos(phi)) u x (u x g)): scalar jets times vector jets,
+    # then one rotation per order (cheaper than the Cauchy product of the 3x3 rotation jet)
+    u = np.broadcast_to(msg.axis[None, :, None, :], g.shape)
+    ug = np.cross(u, g)
+    uug = u * np.sum(u * g, axis=-1, keepdims=True) - g
+    one_minus_cos = -msg.cos
+    one_minus_cos[0] = 1.0 - msg.cos[0]
+
+    def scal(a, x):  # scalar jet coefficient times vector jet coefficient
+        return a[:, None, None] * x
+
+    inner = g + jet_mul(msg.sin, ug, scal) + jet_mul(one_minus_cos, uug, scal)
+    q0 = msg.q0[None, :, None]  # (1, T, 1, 3, 3)
+    qg = inner[..., 0:1] * q0[..., 0] + inner[..., 1:2] * q0[..., 1] + inner[..., 2:3] * q0[..., 2]
+    return jet_mul(msg.scale, qg, scal) + msg.translation[:, :, None, :]

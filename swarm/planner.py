@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from .dynamics import Gains, Integrator
 from .formation import FollowerMatrix
@@ -109,6 +110,13 @@ class Planner:
     def _exogenous(self, k: int):
         """Leaders' exogenous input rho = p*^(m) - (beta (x) I3)^T x* at the 3 RK4 stage times
         (3, nl, 3) and the held measurement noise (n, q) of step k."""
+        self._ensure_chunk(k)
+        j = k - self._ref_k0
+        rho, noise = self._refs
+        return rho[2 * j: 2 * j + 3], noise[j]
+
+    def _ensure_chunk(self, k: int) -> None:
+        """Compute the exogenous inputs of the chunk of steps that contains step k."""
         cfg = self.config
         if self._refs is None or not (0 <= k - self._ref_k0 < cfg.chunk):
             self._ref_k0 = k
@@ -123,9 +131,6 @@ class Planner:
             self._refs = (rho, noise)
             if self._fused is not None:
                 self._fused.precompute(rho, noise)
-        j = k - self._ref_k0
-        rho, noise = self._refs
-        return rho[2 * j: 2 * j + 3], noise[j]
 
     # ------------------------------------------------------------------ dynamics
     def _sgn(self, v: np.ndarray) -> np.ndarray:
@@ -177,10 +182,11 @@ class Planner:
     def step(self) -> None:
         """Advance one RK4 step of length dt (sgn evaluated exactly at every stage)."""
         h = self.config.dt
-        rho, noise = self._exogenous(self._k)
         if self._fused is not None:
+            self._ensure_chunk(self._k)
             self.s = self._fused.step(self.s, self._k - self._ref_k0)
         else:
+            rho, noise = self._exogenous(self._k)
             s = self.s
             k1, u, _ = self._rhs(s, rho[0], noise)
             k2 = self._rhs(s + h / 2 * k1, rho[1], noise)[0]
@@ -309,50 +315,69 @@ class _FusedRK4:
                        h ** 3 / 4 * KM2 @ F, h ** 2 / 2 * KM @ F, h * Ks @ F,
                        h ** 3 / 4 * KM2 @ G + h ** 2 / 2 * KM @ G + h * Ks @ G)                   # x4
         self.Us, self.Ur, self.Ug = Us, Ur, Ug
+        # the chunk's exogenous inputs [rho_1 rho_2 rho_3 nu] map to [G_k | x2 | x3 | x4] by one matrix
+        m = self.x_maps
+        zF = np.zeros((S, 3 * nl))
+        gk = np.hstack([self.rho_maps[0], self.rho_maps[1], self.rho_maps[2], self.nu_map])
+        x2 = np.hstack([m[0], zF, zF, m[1]])
+        x3 = np.hstack([m[2], m[3], zF, m[4]])
+        x4 = np.hstack([m[5], m[6] + m[7], zF, m[8]])
+        self._exo = np.ascontiguousarray(np.vstack([gk, x2, x3, x4]).T)
+        self.Gk_size = N
         self.S = S
         self._last = None
-        # s+ = [Phi | Lam] [s; sigma_1..4] + exogenous; column-major: gemv without thread start-up
-        self.Big = np.asfortranarray(np.hstack([self.Phi, self.Lam]))
-        self.Tb = np.asfortranarray(self.Tb)
+        # s+ = [Phi | Lam] [s; sigma_1..4] + exogenous
+        self.Big = np.ascontiguousarray(np.hstack([self.Phi, self.Lam]))
+        self.Tb = np.ascontiguousarray(self.Tb)
+        for name in ("C21", "C31", "C32", "C41", "C42", "C43"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)))
         self._z = np.zeros(N + 4 * S)
+        self._buf = (np.zeros(N), np.zeros(N))
 
     def precompute(self, rho: np.ndarray, noise: np.ndarray) -> None:
         """Exogenous contributions for a chunk: rho (2c+1, nl, 3) at half steps, noise (c, n, q)."""
         c = noise.shape[0]
         r = rho.reshape(rho.shape[0], -1)
-        r1, r2, r3 = r[0:2 * c:2], r[1:2 * c:2], r[2:2 * c + 1:2]
-        nu = noise.reshape(c, -1)
-        m = self.x_maps
-        self.Gk = r1 @ self.rho_maps[0].T + r2 @ self.rho_maps[1].T + r3 @ self.rho_maps[2].T + nu @ self.nu_map.T
-        self.x2 = r1 @ m[0].T + nu @ m[1].T
-        self.x3 = r1 @ m[2].T + r2 @ m[3].T + nu @ m[4].T
-        self.x4 = r1 @ m[5].T + r2 @ m[6].T + r2 @ m[7].T + nu @ m[8].T
-        self.r1 = r1
+        inputs = np.hstack([r[0:2 * c:2], r[1:2 * c:2], r[2:2 * c + 1:2], noise.reshape(c, -1)])
+        out = inputs @ self._exo  # one product: (c, N + 3S) = [G_k | x2 | x3 | x4], rows contiguous
+        N, S = self.Gk_size, self.S
+        self.Gk, self.x2, self.x3, self.x4 = out[:, :N], out[:, N:N + S], out[:, N + S:N + 2 * S], out[:, N + 2 * S:]
+        self.r1 = r[0:2 * c:2]
 
     def step(self, s: np.ndarray, j: int) -> np.ndarray:
-        S = self.S
-        phi = self.pl.config.boundary_layer
-        z = self._z
-        z[:s.size] = s
-        b = self.Tb @ s
-        sg = z[s.size:]
-        if phi > 0:
-            def sgn(x, out):
-                np.clip(x / phi, -1.0, 1.0, out=out)
-        else:
-            sgn = np.sign
-        sgn(b[:S], out=sg[:S])
-        sgn(b[S:2 * S] + self.x2[j] + self.C21 @ sg[:S], out=sg[S:2 * S])
-        sgn(b[2 * S:3 * S] + self.x3[j] + self.C31 @ sg[:S] + self.C32 @ sg[S:2 * S], out=sg[2 * S:3 * S])
-        sgn(b[3 * S:] + self.x4[j] + self.C41 @ sg[:S] + self.C42 @ sg[S:2 * S] + self.C43 @ sg[2 * S:3 * S],
-            out=sg[3 * S:])
-        self._last = (s, j, sg[:S].copy())
-        out = self.Big @ z
-        out += self.Gk[j]
+        out = self._buf[0] if s is not self._buf[0] else self._buf[1]  # ping-pong: s stays valid
+        _fused_step(s, self.Tb, self.x2[j], self.x3[j], self.x4[j], self.C21, self.C31, self.C32, self.C41,
+                    self.C42, self.C43, self.Big, self.Gk[j], self.pl.config.boundary_layer, self._z, out)
+        self._last = (s, j)  # sigma_1 stays in self._z until the next step
         return out
 
     def last_input(self) -> np.ndarray:
         if self._last is None:
             return np.zeros((self.pl.n, 3))
-        s, j, s1 = self._last
+        s, j = self._last
+        s1 = self._z[s.size:s.size + self.S]
         return (self.Us @ s + self.Ur @ self.r1[j] + self.Ug @ s1).reshape(self.pl.n, 3)
+
+
+@njit(cache=True)
+def _sgn_into(x, phi, out):
+    for k in range(x.size):
+        out[k] = min(max(x[k] / phi, -1.0), 1.0) if phi > 0 else np.sign(x[k])
+
+
+@njit(cache=True)
+def _fused_step(s, Tb, x2, x3, x4, C21, C31, C32, C41, C42, C43, Big, Gk, phi, z, out):
+    """One fused RK4 step (see _FusedRK4); z holds [s; sigma_1..4] on return."""
+    n = s.size
+    S = C21.shape[0]
+    z[:n] = s
+    b = np.dot(Tb, s)
+    s1 = z[n:n + S]
+    s2 = z[n + S:n + 2 * S]
+    s3 = z[n + 2 * S:n + 3 * S]
+    s4 = z[n + 3 * S:n + 4 * S]
+    _sgn_into(b[:S], phi, s1)
+    _sgn_into(b[S:2 * S] + x2 + np.dot(C21, s1), phi, s2)
+    _sgn_into(b[2 * S:3 * S] + x3 + np.dot(C31, s1) + np.dot(C32, s2), phi, s3)
+    _sgn_into(b[3 * S:] + x4 + np.dot(C41, s1) + np.dot(C42, s2) + np.dot(C43, s3), phi, s4)
+    out[:] = np.dot(Big, z) + Gk

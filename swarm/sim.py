@@ -88,9 +88,10 @@ class SwarmSim:
         self.ground = pos0.copy()
         self.t = sc.t_start - self.takeoff   # paper time
         self.step_count = 0
-        self._plan_t = self.planner.t
-        self._plan_x = self.planner.states()   # (n, m, 3)
-        self._plan_u = self.planner.inputs()
+        self._taylor_cache: dict[int, np.ndarray] = {}
+        self._alt = sc.altitude
+        self._yaw = np.zeros(self.n)
+        self._set_plan(self.planner.t, self.planner.states(), self.planner.inputs())
         self.contacts: list[tuple[float, int, str]] = []
         self._contact_seen: set = set()
         self.drone_contacts: list[tuple[float, int, int]] = []
@@ -111,30 +112,37 @@ class SwarmSim:
             return Reference(pos=self.ground + dz * s(tau), vel=dz * s.deriv(1)(tau) / self.takeoff,
                              acc=dz * s.deriv(2)(tau) / self.takeoff ** 2, jerk=dz * s.deriv(3)(tau) / self.takeoff ** 3,
                              yaw=np.zeros(self.n))
-        tau = self.t - self._plan_t
         # derivatives 0..3 of the agent's position at plan_t + tau, exact for the integrator chain:
         # p^(j)(t + tau) = sum_k p^(k)(t) tau^(k-j) / (k-j)!  under the held input p^(m) = u
-        chain = np.concatenate([self._plan_x, self._plan_u[:, None, :]], axis=1)  # (n, m+1, 3)
-        out = np.einsum("jk,nkd->jnd", self._taylor(tau), chain)
-        L = sc.length_scale
-        return Reference(pos=L * out[0] + [0, 0, sc.altitude], vel=L * out[1], acc=L * out[2], jerk=L * out[3],
-                         yaw=np.zeros(self.n))
+        j = int(round((self.t - self._plan_t) / sc.rates.physics_dt))
+        out = (self._taylor(j) @ self._chain).reshape(4, self.n, 3)
+        out[0, :, 2] += self._alt
+        return Reference(pos=out[0], vel=out[1], acc=out[2], jerk=out[3], yaw=self._yaw)
 
-    def _taylor(self, tau: float) -> np.ndarray:
-        """(4, m+1) matrix T[j, k] = tau^(k-j) / (k-j)! for k >= j (zero rows beyond m)."""
-        t = np.zeros((4, self.m + 1))
-        for j in range(min(4, self.m + 1)):
-            for k in range(j, self.m + 1):
-                t[j, k] = tau ** (k - j) / factorial(k - j)
-        return t
+    def _taylor(self, j: int) -> np.ndarray:
+        """(4, m+1) matrix T[i, k] = L tau^(k-i) / (k-i)! (k >= i; zero rows beyond m) at tau = j physics_dt."""
+        if j not in self._taylor_cache:
+            tau = j * self.sc.rates.physics_dt
+            t = np.zeros((4, self.m + 1))
+            for i in range(min(4, self.m + 1)):
+                for k in range(i, self.m + 1):
+                    t[i, k] = tau ** (k - i) / factorial(k - i)
+            self._taylor_cache[j] = self.sc.length_scale * t
+        return self._taylor_cache[j]
+
+    def _set_plan(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
+        """The interval's start: time, agent states (n, m, 3) and held input (n, 3)."""
+        self._plan_t, self._plan_x, self._plan_u = t, x, u
+        chain = np.concatenate([x, u[:, None, :]], axis=1)  # (n, m+1, 3)
+        self._chain = np.ascontiguousarray(chain.transpose(1, 0, 2)).reshape(self.m + 1, 3 * self.n)
 
     # ------------------------------------------------------------------ stepping
     def step(self) -> None:
         if self.step_count % self.k_plan == 0 and self.t >= self.sc.t_start - 1e-9:
             # reference on [t_k, t_k+1): the agent's state at t_k under the input u(t_k)
-            self._plan_t, self._plan_x = self.planner.t, self.planner.states()
+            t_k, x_k = self.planner.t, self.planner.states()
             self.planner.step()
-            self._plan_u = self.planner.inputs()
+            self._set_plan(t_k, x_k, self.planner.inputs())
         if self.step_count % self.k_track == 0:
             self.ref = self._reference()
             pos, vel, rot, omega = self.state.read(self.data)

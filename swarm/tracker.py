@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .drone import DroneModel
 
@@ -52,75 +53,116 @@ class Tracker:
         self.kR = drone.inertia * gains.att_bandwidth ** 2
         self.kw = drone.inertia * 2 * gains.att_damping * gains.att_bandwidth
         self.alloc_inv = np.linalg.inv(drone.allocation)
-        self.fmin, self.fmax = drone.thrust_min, drone.thrust_max
+        self.fmin, self.fmax = drone.thrust_min.astype(float), drone.thrust_max.astype(float)
         self.saturated = np.zeros(n, dtype=bool)
         self.tan_tilt = np.tan(np.radians(gains.max_tilt_deg))
-        self._rd = np.zeros((n, 3, 3))
-        self._wd = np.zeros((n, 3))
+        self._f = np.zeros((n, 4))
 
     def __call__(self, pos, vel, rot, omega, ref: Reference) -> np.ndarray:
         """Rotor thrusts (N, 4) from the state: pos, vel (N, 3) world; rot (N, 3, 3); omega (N, 3) body."""
         dm = self.drone
-        acc = ref.acc - self.kp * (pos - ref.pos) - self.kd * (vel - ref.vel)
-        acc[:, 2] += GRAVITY
-        # keep the thrust direction within the tilt limit and pointing up
-        np.maximum(acc[:, 2], 0.1 * GRAVITY, out=acc[:, 2])
-        horiz = np.sqrt(acc[:, 0] ** 2 + acc[:, 1] ** 2)
-        lim = acc[:, 2] * self.tan_tilt
-        acc[:, :2] *= np.minimum(1.0, lim / np.maximum(horiz, 1e-9))[:, None]
-        force = dm.mass * acc
-        fnorm = np.sqrt((force * force).sum(axis=1))
-        zb = force / fnorm[:, None]
-        # x_c = (cos yaw, sin yaw, 0); y_b = z_b x x_c / |.|; x_b = y_b x z_b
-        cy, sy = np.cos(ref.yaw), np.sin(ref.yaw)
-        rd = self._rd  # columns x_b, y_b, z_b
-        yb = rd[:, :, 1]
-        yb[:, 0], yb[:, 1], yb[:, 2] = -zb[:, 2] * sy, zb[:, 2] * cy, zb[:, 0] * sy - zb[:, 1] * cy
-        yb /= np.sqrt((yb * yb).sum(axis=1))[:, None]
-        rd[:, :, 2] = zb
-        xb = rd[:, :, 0]
-        xb[:] = _cross(yb, zb)
-        thrust = (force * rot[:, :, 2]).sum(axis=1)
-        # desired body rates from the jerk feed-forward: h = m/|F| (j - (z.j) z)
-        h = (dm.mass / fnorm)[:, None] * (ref.jerk - (zb * ref.jerk).sum(axis=1)[:, None] * zb)
-        wd = self._wd
-        wd[:, 0], wd[:, 1] = -(h * yb).sum(axis=1), (h * xb).sum(axis=1)
-        # attitude error on SO(3): e_R = vee(R_d^T R - R^T R_d) / 2
-        m1 = rd.transpose(0, 2, 1) @ rot
-        e = m1 - m1.transpose(0, 2, 1)
-        eR = 0.5 * e.reshape(-1, 9)[:, [7, 2, 3]]  # vee: (e21, e02, e10)
-        wd_b = (m1.transpose(0, 2, 1) @ wd[:, :, None])[:, :, 0]  # R^T R_d w_d
-        torque = -self.kR * eR - self.kw * (omega - wd_b) + _cross(omega, dm.inertia * omega)
-        return self._allocate(thrust, torque)
-
-    def _allocate(self, thrust, torque) -> np.ndarray:
-        """Rotor thrusts with priority: collective thrust, then roll/pitch, then yaw."""
-        ai = self.alloc_inv
-        f_t = thrust[:, None] * ai[:, 0][None, :]
-        f_rp = torque[:, :2] @ ai[:, 1:3].T
-        f_y = torque[:, 2:3] * ai[:, 3][None, :]
-        lo, hi = self.fmin[None, :], self.fmax[None, :]
-        f_t = np.clip(f_t, lo, hi)
-        s_rp = self._max_scale(f_t, f_rp, lo, hi)
-        base = f_t + s_rp[:, None] * f_rp
-        s_y = self._max_scale(base, f_y, lo, hi)
-        f = np.clip(base + s_y[:, None] * f_y, lo, hi)
-        self.saturated = (s_rp < 1) | (s_y < 1)
-        return f
-
-    @staticmethod
-    def _max_scale(base, delta, lo, hi):
-        """Largest s in [0, 1] with lo <= base + s delta <= hi for every rotor."""
-        room = np.where(delta > 0, hi - base, lo - base)  # signed room in the direction of delta
-        mag = np.abs(delta)
-        s = np.where(mag > 1e-12, np.abs(room) / np.maximum(mag, 1e-12), np.inf)
-        s = np.where(room * delta >= 0, s, 0.0)  # already outside in that direction
-        return np.clip(s.min(axis=1), 0.0, 1.0)
+        _track(np.ascontiguousarray(pos, dtype=float), np.ascontiguousarray(vel, dtype=float),
+               np.ascontiguousarray(rot, dtype=float), np.ascontiguousarray(omega, dtype=float),
+               np.ascontiguousarray(ref.pos, dtype=float), np.ascontiguousarray(ref.vel, dtype=float),
+               np.ascontiguousarray(ref.acc, dtype=float), np.ascontiguousarray(ref.jerk, dtype=float),
+               np.ascontiguousarray(ref.yaw, dtype=float), float(dm.mass), dm.inertia.astype(float),
+               float(self.kp), float(self.kd), self.kR, self.kw, float(self.tan_tilt), self.alloc_inv,
+               self.fmin, self.fmax, self._f, self.saturated)
+        return self._f.copy()
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (N, 3) arrays."""
-    return a[:, [1, 2, 0]] * b[:, [2, 0, 1]] - a[:, [2, 0, 1]] * b[:, [1, 2, 0]]
+@njit(cache=True)
+def _max_scale(base, delta, lo, hi):
+    """Largest s in [0, 1] with lo <= base + s delta <= hi for every rotor."""
+    s = 1.0
+    for k in range(4):
+        d = delta[k]
+        if d > 1e-12:
+            room = hi[k] - base[k]
+            s = min(s, max(room, 0.0) / d)
+        elif d < -1e-12:
+            room = lo[k] - base[k]
+            s = min(s, max(-room, 0.0) / -d)
+    return max(s, 0.0)
+
+
+@njit(cache=True)
+def _track(pos, vel, rot, omega, rpos, rvel, racc, rjerk, yaw, mass, inertia, kp, kd, kR, kw, tan_tilt,
+           ai, fmin, fmax, out, saturated):
+    """The cascade for each drone (compiled: the loop over drones costs ~0.1 us a drone)."""
+    acc = np.empty(3)
+    zb = np.empty(3)
+    yb = np.empty(3)
+    xb = np.empty(3)
+    h = np.empty(3)
+    wd = np.empty(3)
+    rd = np.empty((3, 3))
+    m1 = np.empty((3, 3))
+    eR = np.empty(3)
+    wdb = np.empty(3)
+    tq = np.empty(3)
+    ft = np.empty(4)
+    frp = np.empty(4)
+    fy = np.empty(4)
+    base = np.empty(4)
+    for i in range(pos.shape[0]):
+        # position/velocity PD with acceleration feed-forward, plus gravity
+        for a in range(3):
+            acc[a] = racc[i, a] - kp * (pos[i, a] - rpos[i, a]) - kd * (vel[i, a] - rvel[i, a])
+        acc[2] = max(acc[2] + GRAVITY, 0.1 * GRAVITY)
+        horiz = np.sqrt(acc[0] ** 2 + acc[1] ** 2)
+        lim = acc[2] * tan_tilt  # keep the thrust direction within the tilt limit
+        if horiz > lim:
+            acc[0] *= lim / horiz
+            acc[1] *= lim / horiz
+        fn = mass * np.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
+        for a in range(3):
+            zb[a] = mass * acc[a] / fn
+        # desired attitude: z_b along the thrust, x_b towards the yaw reference
+        cy, sy = np.cos(yaw[i]), np.sin(yaw[i])
+        yb[0], yb[1], yb[2] = -zb[2] * sy, zb[2] * cy, zb[0] * sy - zb[1] * cy
+        nrm = np.sqrt(yb[0] ** 2 + yb[1] ** 2 + yb[2] ** 2)
+        for a in range(3):
+            yb[a] /= nrm
+        xb[0] = yb[1] * zb[2] - yb[2] * zb[1]
+        xb[1] = yb[2] * zb[0] - yb[0] * zb[2]
+        xb[2] = yb[0] * zb[1] - yb[1] * zb[0]
+        for a in range(3):
+            rd[a, 0], rd[a, 1], rd[a, 2] = xb[a], yb[a], zb[a]
+        thrust = fn * (zb[0] * rot[i, 0, 2] + zb[1] * rot[i, 1, 2] + zb[2] * rot[i, 2, 2])
+        # desired body rates from the jerk: h = m/|F| (j - (z.j) z), w_d = (-h.y_b, h.x_b, 0)
+        zj = zb[0] * rjerk[i, 0] + zb[1] * rjerk[i, 1] + zb[2] * rjerk[i, 2]
+        for a in range(3):
+            h[a] = mass / fn * (rjerk[i, a] - zj * zb[a])
+        wd[0] = -(h[0] * yb[0] + h[1] * yb[1] + h[2] * yb[2])
+        wd[1] = h[0] * xb[0] + h[1] * xb[1] + h[2] * xb[2]
+        wd[2] = 0.0
+        # attitude error on SO(3): e_R = vee(R_d^T R - R^T R_d) / 2, e_w = w - R^T R_d w_d
+        for a in range(3):
+            for b in range(3):
+                m1[a, b] = rd[0, a] * rot[i, 0, b] + rd[1, a] * rot[i, 1, b] + rd[2, a] * rot[i, 2, b]
+        eR[0] = 0.5 * (m1[2, 1] - m1[1, 2])
+        eR[1] = 0.5 * (m1[0, 2] - m1[2, 0])
+        eR[2] = 0.5 * (m1[1, 0] - m1[0, 1])
+        for a in range(3):
+            wdb[a] = m1[0, a] * wd[0] + m1[1, a] * wd[1] + m1[2, a] * wd[2]
+        w0, w1, w2 = omega[i, 0], omega[i, 1], omega[i, 2]
+        j0, j1, j2 = inertia[0] * w0, inertia[1] * w1, inertia[2] * w2
+        tq[0] = -kR[0] * eR[0] - kw[0] * (w0 - wdb[0]) + (w1 * j2 - w2 * j1)
+        tq[1] = -kR[1] * eR[1] - kw[1] * (w1 - wdb[1]) + (w2 * j0 - w0 * j2)
+        tq[2] = -kR[2] * eR[2] - kw[2] * (w2 - wdb[2]) + (w0 * j1 - w1 * j0)
+        # rotor thrusts: collective thrust first, then roll/pitch, then yaw
+        for k in range(4):
+            ft[k] = min(max(thrust * ai[k, 0], fmin[k]), fmax[k])
+            frp[k] = ai[k, 1] * tq[0] + ai[k, 2] * tq[1]
+            fy[k] = ai[k, 3] * tq[2]
+        s_rp = _max_scale(ft, frp, fmin, fmax)
+        for k in range(4):
+            base[k] = ft[k] + s_rp * frp[k]
+        s_y = _max_scale(base, fy, fmin, fmax)
+        for k in range(4):
+            out[i, k] = min(max(base[k] + s_y * fy[k], fmin[k]), fmax[k])
+        saturated[i] = s_rp < 1.0 or s_y < 1.0
 
 
 # ----------------------------------------------------------------------------- swarm track

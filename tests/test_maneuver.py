@@ -96,9 +96,9 @@ def test_leaders_compute_targets_from_broadcast():
 
 
 def test_followers_never_see_the_maneuver():
-    """The follower law's code reads no schedule: only _exogenous (the leaders' input) touches it."""
+    """The follower law's code reads no schedule: only _ensure_chunk (the leaders' exogenous input) touches it."""
     src = inspect.getsource(planner_mod.Planner._rhs)
     assert "_schedule" not in src and "broadcast" not in src
     users = [name for name, fn in inspect.getmembers(planner_mod.Planner, inspect.isfunction)
              if "_schedule" in inspect.getsource(fn)]
-    assert set(users) <= {"__init__", "_exogenous"}
+    assert set(users) <= {"__init__", "_ensure_chunk"}

@@ -81,8 +81,11 @@ def bench_physics() -> None:
 def bench_run() -> None:
     from .sim import SwarmSim, simulate
     from . import scenario
+    from dataclasses import replace
     for name in ("paper", "swarm70"):
-        res = simulate(SwarmSim(scenario.load(name)))
+        sc = scenario.load(name)
+        simulate(SwarmSim(replace(sc, duration=0.1)))  # warm-up: loads the compiled kernels
+        res = simulate(SwarmSim(sc))
         m = res.metrics
         print(f"run {name} in physics ({m['n_drones']} drones, no rendering): {m['wall_time_s']:.2f} s wall for "
               f"{m['sim_time_s']:.0f} s, {m['real_time_factor']:.1f}x real time, success {m['success']}")
@@ -97,8 +100,9 @@ def bench_render() -> None:
     sc = scenario.load("paper")
     for w, h in ((640, 360), (1280, 720)):
         with tempfile.TemporaryDirectory() as d:
-            res = render_scenario(sc, Path(d) / "b.mp4", width=w, height=h, fps=30, duration=4.0, progress=False)
-        print(f"render fast {w}x{h} ({gl}): {res['fps_rendered']:.1f} frames/s (physics and encoding included)")
+            res = render_scenario(sc, Path(d) / "b.mp4", width=w, height=h, fps=30, duration=10.0, progress=False)
+        print(f"render fast {w}x{h} ({gl}), 10 s clip: {res['fps_steady']:.1f} frames/s steady "
+              f"({res['fps_rendered']:.1f} with the {res['startup_s']:.1f} s worker start-up; physics and encoding included)")
     with tempfile.TemporaryDirectory() as d:
         res = render_scenario(sc, Path(d) / "demo.mp4", width=1280, height=720, fps=30, progress=False)
     print(f"render whole paper demo 1280x720 30 fps ({res['frames']} frames): {res['wall_time_s']:.1f} s wall")

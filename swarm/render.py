@@ -66,9 +66,10 @@ def _phase(sc, t: float) -> str:
 
 @dataclass(frozen=True)
 class _Job:
-    """What the render worker needs: the compiled scene as MJCF plus the drawing options."""
+    """One video: the scenario and the drawing options, run in a fresh worker process."""
 
-    xml: str
+    sc: object
+    drone: object
     width: int
     height: int
     cams: tuple
@@ -76,26 +77,24 @@ class _Job:
     fps: int
     path: str
     suffix: str
-    leaders: tuple
-    edges: tuple
 
 
 def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, height: int = 720, fps: int = 30,
                     quality: str = "fast", duration: float | None = None, drone=None, progress: bool = True) -> dict:
     """Run the scenario and write its video; returns frames, wall time and frames per second.
 
-    The physics runs here; a worker process (spawned fresh for each video) owns the GL context
-    and the encoder and is fed one state per frame, so physics and drawing overlap on the two
-    cores and every video starts from a clean GL context.
+    Each video is made by a worker process spawned for it: it runs the physics and draws every
+    frame, so it owns a clean GL context (with MuJoCo 4.0.1 on Mesa's EGL, a second context in
+    one process rendered 30x slower after ``Renderer.close()`` and sometimes crashed). This
+    process shows the progress and cleans up. Physics and drawing run in turn: the software
+    rasteriser already uses both cores, and the physics is under a tenth of a frame's time.
     """
     import multiprocessing as mp
+    import queue
     import time as _time
     from dataclasses import replace
-    import mujoco
     from .io import atomic_path
-    from .planner import formation_error
-    from .sim import SwarmSim, _progress
-    from .threads import single_blas_thread
+    from .sim import _progress
 
     from .cli import UsageError
     if camera not in CAMERAS:
@@ -109,64 +108,47 @@ def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, 
         raise UsageError(f"video size {width}x{height} at {fps} fps is out of range (16x16 .. 3840x2160, fps >= 1)")
     if duration is not None:
         sc = replace(sc, duration=min(duration, sc.duration))
-    sim = SwarmSim(sc, drone=drone)
-    model, data = sim.model, sim.data
     cams = ("chase", "side", "top") if camera == "grid" else (camera,)
     w, h = (width // 2, height // 2) if camera == "grid" else (width, height)
-    fm = sc.formation
     n_frames = int(round(sc.duration * fps))
-    steps_per_frame = 1.0 / (fps * sc.rates.physics_dt)
-    trail_len = max(2, fps // 2)  # half a second of each drone's path
-    trail = np.repeat(data.qpos[sim.state.qp[:, :3]][:, None, :], trail_len, axis=1)  # (n, K, 3), newest last
     ctx = mp.get_context("spawn")  # a fresh interpreter: MUJOCO_GL is read before mujoco loads
-    frames = ctx.Queue(maxsize=8)
-    result = ctx.Queue()
+    reports = ctx.Queue()
     t0 = _time.perf_counter()
+    t_first = None
     with atomic_path(output) as tmp:
-        job = _Job(xml=sim.scene.spec.to_xml(), width=w, height=h, cams=cams, fast=quality == "fast", fps=fps,
-                   path=str(tmp), suffix=suffix, leaders=tuple(fm.leaders),
-                   edges=tuple((i, j) for i in fm.followers for j in fm.neighbors[i]))
-        worker = ctx.Process(target=_worker, args=(job, frames, result), daemon=True)
+        job = _Job(sc=sc, drone=drone, width=w, height=h, cams=cams, fast=quality == "fast", fps=fps,
+                   path=str(tmp), suffix=suffix)
+        worker = ctx.Process(target=_worker, args=(job, reports), daemon=True)
         worker.start()
         try:
-            with single_blas_thread():
-                for f in range(n_frames):
-                    while sim.step_count < round((f + 1) * steps_per_frame):
-                        sim.step()
-                    pos = data.qpos[sim.state.qp[:, :3]]
-                    trail = np.concatenate([trail[:, 1:], pos[:, None]], axis=1)
-                    err = float(formation_error(fm, sim.planner.states()[None, :, :1])[0])
-                    text = f"t = {sim.t:6.2f} s   {_phase(sc, sim.t)}   formation error {err:.3f} m"
-                    _put(frames, (data.qpos.copy(), pos.mean(axis=0), sim.ref.pos.copy(), trail.copy(), text), worker)
+            while True:
+                try:
+                    msg = reports.get(timeout=1.0)
+                except queue.Empty:
+                    if not worker.is_alive():
+                        raise RuntimeError("render worker exited without a result") from None
+                    continue
+                if isinstance(msg, int):  # frames done
+                    t_first = t_first or _time.perf_counter()
                     if progress:
-                        _progress((f + 1) / n_frames, t0, f"render {output.name}")
-            _put(frames, None, worker)
-            status = result.get(timeout=600)
+                        _progress(msg / n_frames, t0, f"render {output.name}")
+                    continue
+                break
             worker.join(timeout=60)
         except BaseException:
             worker.terminate()
             worker.join()
             raise
-        if status != "ok":
-            raise RuntimeError(f"render worker failed: {status}")
+        if msg != "ok":
+            raise RuntimeError(f"render worker failed: {msg}")
     wall = _time.perf_counter() - t0
-    return {"frames": n_frames, "wall_time_s": wall, "fps_rendered": n_frames / wall, "path": str(output)}
+    startup = (t_first - t0) if t_first is not None else 0.0  # spawn, imports, model, GL context
+    return {"frames": n_frames, "wall_time_s": wall, "fps_rendered": n_frames / wall,
+            "fps_steady": (n_frames - 1) / max(wall - startup, 1e-9), "startup_s": startup, "path": str(output)}
 
 
-def _put(q, item, worker) -> None:
-    """Queue a frame, failing fast if the worker died."""
-    import queue
-    while True:
-        try:
-            q.put(item, timeout=1.0)
-            return
-        except queue.Full:
-            if not worker.is_alive():
-                raise RuntimeError("render worker exited early") from None
-
-
-def _worker(job: _Job, frames, result) -> None:
-    """Render process: rebuild the model, draw each queued state, encode the video."""
+def _worker(job: _Job, reports) -> None:
+    """Render process: fly the scenario, draw each frame, encode the video."""
     import signal
     # terminate() sends SIGTERM: leave through the writer's close, which waits for ffmpeg, so no
     # encoder outlives the parent's clean-up of the temporary file
@@ -175,8 +157,12 @@ def _worker(job: _Job, frames, result) -> None:
         import imageio.v2 as imageio
         import mujoco
         from PIL import Image, ImageDraw, ImageFont
-        model = mujoco.MjModel.from_xml_string(job.xml)
-        data = mujoco.MjData(model)
+        from .planner import formation_error
+        from .sim import SwarmSim
+        from .threads import single_blas_thread
+        sc = job.sc
+        sim = SwarmSim(sc, drone=job.drone)
+        model, data = sim.model, sim.data
         if job.fast:  # software GL spends most of a frame on shadows, reflections, multisampling
             model.vis.quality.offsamples = 0
             model.vis.quality.shadowsize = 1
@@ -187,29 +173,35 @@ def _worker(job: _Job, frames, result) -> None:
         model.vis.global_.offwidth, model.vis.global_.offheight = job.width, job.height
         renderer = mujoco.Renderer(model, job.height, job.width)  # after the settings: they shape the context
         opt = mujoco.MjvOption()
-        n = int(np.sum(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE))  # one free joint a drone
-        halo = [np.array([0.95, 0.25, 0.2, 0.45] if i in job.leaders else [0.2, 0.5, 1.0, 0.45], np.float32)
+        fm = sc.formation
+        n = fm.n
+        edges = [(i, j) for i in fm.followers for j in fm.neighbors[i]]
+        halo = [np.array([0.95, 0.25, 0.2, 0.45] if i in fm.leaders else [0.2, 0.5, 1.0, 0.45], np.float32)
                 for i in range(n)]
         ghost = np.array([0.2, 1.0, 0.4, 0.35], np.float32)
         try:
             font = ImageFont.load_default(size=max(12, job.height // 30))
         except (TypeError, OSError):  # older Pillow: fixed-size bitmap font
             font = None
-        mocap = int(model.body_mocapid[model.body("centroid").id])
         eye = np.eye(3).ravel()
-        if job.suffix == ".mp4":  # x264 shares the cores with the rasteriser: a fast preset
+        n_frames = int(round(sc.duration * job.fps))
+        steps_per_frame = 1.0 / (job.fps * sc.rates.physics_dt)
+        trail_len = max(2, job.fps // 2)  # half a second of each drone's path
+        trail = np.repeat(data.qpos[sim.state.qp[:, :3]][:, None, :], trail_len, axis=1)  # (n, K, 3), newest last
+        if job.suffix == ".mp4":  # x264 shares the cores with the rasteriser: the fastest preset
             writer = imageio.get_writer(job.path, format="FFMPEG", fps=job.fps, macro_block_size=1, codec="libx264",
-                                        quality=7, output_params=["-preset", "veryfast" if job.fast else "medium"])
+                                        quality=7, output_params=["-preset", "ultrafast" if job.fast else "medium"])
         else:
             writer = _GifWriter(Path(job.path), job.fps)
-        with writer:
-            while (item := frames.get()) is not None:
-                qpos, centre, targets, trail, text = item
-                data.qpos[:] = qpos
-                data.mocap_pos[mocap] = centre
+        with writer, single_blas_thread():
+            for f in range(n_frames):
+                while sim.step_count < round((f + 1) * steps_per_frame):
+                    sim.step()
+                pos = data.qpos[sim.state.qp[:, :3]]
+                trail = np.concatenate([trail[:, 1:], pos[:, None]], axis=1)
+                data.mocap_pos[sim.scene.centroid_mocap] = pos.mean(axis=0)
                 mujoco.mj_kinematics(model, data)
                 mujoco.mj_camlight(model, data)
-                pos = _drone_positions(model, data, n)
                 tiles = []
                 for cam in job.cams:
                     renderer.update_scene(data, camera=cam, scene_option=opt)
@@ -217,43 +209,40 @@ def _worker(job: _Job, frames, result) -> None:
                     if job.fast:
                         scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
                         scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+
+                    def add():
+                        scn.ngeom += 1
+                        return scn.geoms[scn.ngeom - 1]
+
+                    room = scn.maxgeom - scn.ngeom
+                    if room < n * (trail_len + 1) + len(edges):
+                        continue  # a scene this full gets no overlay geometry
                     for i, p in enumerate(pos):  # halo: leaders red, followers blue
-                        if scn.ngeom < scn.maxgeom:
-                            mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, [0.45, 0, 0], p, eye, halo[i])
-                            scn.ngeom += 1
-                    for p in targets:  # ghost: the planner's target
-                        if scn.ngeom < scn.maxgeom:
-                            mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, [0.12, 0, 0], p, eye, ghost)
-                            scn.ngeom += 1
-                    k_len = trail.shape[1]
+                        mujoco.mjv_initGeom(add(), mujoco.mjtGeom.mjGEOM_SPHERE, [0.45, 0, 0], p, eye, halo[i])
+                    for p in sim.ref.pos:  # ghost: the planner's target
+                        mujoco.mjv_initGeom(add(), mujoco.mjtGeom.mjGEOM_SPHERE, [0.12, 0, 0], p, eye, ghost)
                     for i in range(n):  # trails, fading out
-                        for k in range(k_len - 1):
-                            if scn.ngeom < scn.maxgeom:
-                                mujoco.mjv_connector(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_LINE, 3.0,
-                                                     trail[i, k], trail[i, k + 1])
-                                scn.geoms[scn.ngeom].rgba = [*halo[i][:3], 0.8 * (k + 1) / k_len]
-                                scn.ngeom += 1
-                    for i, j in job.edges:  # the neighbour graph
-                        if scn.ngeom < scn.maxgeom:
-                            mujoco.mjv_connector(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_LINE, 2.0, pos[i], pos[j])
-                            scn.geoms[scn.ngeom].rgba = [0.3, 0.8, 1.0, 0.8]
-                            scn.ngeom += 1
+                        for k in range(trail_len - 1):
+                            g = add()
+                            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 3.0, trail[i, k], trail[i, k + 1])
+                            g.rgba = [*halo[i][:3], 0.8 * (k + 1) / trail_len]
+                    for i, j in edges:  # the neighbour graph
+                        g = add()
+                        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 2.0, pos[i], pos[j])
+                        g.rgba = [0.3, 0.8, 1.0, 0.8]
                     tiles.append(renderer.render())
                 frame = tiles[0] if len(tiles) == 1 else np.vstack(
                     [np.hstack(tiles[:2]), np.hstack([tiles[2], np.zeros_like(tiles[2])])])
                 img = Image.fromarray(frame)
-                ImageDraw.Draw(img).text((12, 8), text, fill=(255, 255, 255), font=font, stroke_width=1,
-                                         stroke_fill=(0, 0, 0))
+                err = float(formation_error(fm, sim.planner.states()[None, :, :1])[0])
+                ImageDraw.Draw(img).text((12, 8), f"t = {sim.t:6.2f} s   {_phase(sc, sim.t)}   formation error {err:.3f} m",
+                                         fill=(255, 255, 255), font=font)
                 writer.append_data(np.asarray(img))
-        result.put("ok")
+                if f % 10 == 0 or f == n_frames - 1:
+                    reports.put(f + 1)
+        reports.put("ok")
     except BaseException as exc:  # report to the parent, which raises
-        result.put(f"{type(exc).__name__}: {exc}")
-
-
-def _drone_positions(model, data, n: int) -> np.ndarray:
-    """World positions (n, 3) of the drones' free bodies."""
-    free = np.flatnonzero(model.jnt_type == 0)[:n]  # mjJNT_FREE joints, in drone order
-    return data.xpos[model.jnt_bodyid[free]]
+        reports.put(f"{type(exc).__name__}: {exc}")
 
 
 class _GifWriter:

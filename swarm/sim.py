@@ -202,6 +202,8 @@ def _simulate(sim: SwarmSim, log_dt: float, progress: bool, on_log) -> RunResult
     # crossing detection: previous x of each drone
     n = sim.n
     prev_x = sim.state.read(sim.data)[0][:, 0].copy()
+    wall_x = np.array([w.x for w in walls])[:, None]  # (W, 1)
+    sat_steps = np.zeros(n, dtype=np.int64)
     crossings = {w.name: [None] * n for w in walls}
     inside = {w.name: [None] * n for w in walls}
     err_sq, err_max, cnt = 0.0, 0.0, 0
@@ -211,19 +213,19 @@ def _simulate(sim: SwarmSim, log_dt: float, progress: bool, on_log) -> RunResult
     from .planner import desired_positions
     L = sc.length_scale
     t0 = time.perf_counter()
-    sat_count = 0
     for k in range(steps):
         sim.step()
         pos = sim.data.qpos[sim.state.qp[:, :3]]
         x = pos[:, 0]
-        for w in walls:  # plane crossings: where was the drone in the wall plane
-            hit = (prev_x < w.x) & (x >= w.x)
-            for i in np.flatnonzero(hit):
+        hit = (prev_x < wall_x) & (x >= wall_x)  # (W, N) plane crossings this step
+        if hit.any():
+            for wi, i in zip(*np.nonzero(hit)):  # where was the drone in the wall plane
+                w = walls[wi]
                 if crossings[w.name][i] is None:
                     crossings[w.name][i] = sim.t
                     inside[w.name][i] = _clearance_in_opening(w, pos[i, 1:], sim.drone.radius)
         prev_x = x
-        sat_count += int(sim.tracker.saturated.sum())
+        sat_steps += sim.tracker.saturated
         if k % k_log == 0 or k == steps - 1:
             ref = sim._reference()  # at the logged time (sim.ref is one physics step old)
             e = np.linalg.norm(pos - ref.pos, axis=1)
@@ -280,7 +282,7 @@ def _simulate(sim: SwarmSim, log_dt: float, progress: bool, on_log) -> RunResult
         "max_tracking_error_m": err_max, "rms_tracking_error_m": track_rms,
         "formation_error_final": float(formation_error(sc.formation, log["plan_x"][-1:, :, :1])[0]),
         "passages": passages,
-        "saturation_fraction": sat_count / max(1, steps * n),
+        "saturation_fraction": int(sat_steps.sum()) / max(1, steps * n),
         "sim_time_s": total, "wall_time_s": wall, "real_time_factor": total / wall,
     }
     ok = (metrics["wall_contacts"] == 0 and metrics["drone_contacts"] == 0 and all(p["passed"] for p in passages)

@@ -131,13 +131,25 @@ class Broadcast:
     """
 
     scale: np.ndarray
-    rotation: np.ndarray
     translation: np.ndarray
     shape: np.ndarray
     q0: np.ndarray
     axis: np.ndarray
     sin: np.ndarray
     cos: np.ndarray
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """Jets of Q (K+1, T, 3, 3) = Q_k (I + sin(phi) U + (1 - cos(phi)) U^2)."""
+        u = np.zeros(self.axis.shape[:1] + (3, 3))
+        ax = self.axis
+        u[:, 0, 1], u[:, 0, 2], u[:, 1, 2] = -ax[:, 2], ax[:, 1], -ax[:, 0]
+        u -= u.transpose(0, 2, 1)
+        one_minus_cos = -self.cos
+        one_minus_cos[0] = 1.0 - self.cos[0]
+        rel = self.sin[..., None, None] * u[None] + one_minus_cos[..., None, None] * (u @ u)[None]
+        rel[0] += np.eye(3)
+        return self.q0[None] @ rel
 
 
 class Schedule:
@@ -245,7 +257,6 @@ class Schedule:
                 trans[j] = dv * (s[j - 1] / j)[:, None]
                 trans[j][after] = 0.0
         # rotation: Q_k (I + sin(phi) U + (1 - cos(phi)) U^2), phi = theta * s
-        rot = np.zeros((k1, t.size, 3, 3))
         q0 = np.array([k.rotation for k in kf])[seg]
         axes = np.tile([0.0, 0.0, 1.0], (t.size, 1))
         sn, cs = np.zeros((k1, t.size)), np.zeros((k1, t.size))
@@ -253,20 +264,8 @@ class Schedule:
         if len(kf) > 1:
             axes = np.array([ax for ax, _ in self._rel])[seg]
             theta = np.array([ang for _, ang in self._rel])[seg]
-            phi = theta[None, :] * s[:k1]
-            sn, cs = jet_sincos(phi)
-            one_minus = -cs
-            one_minus[0] = 1.0 - cs[0]
-            u = np.zeros((t.size, 3, 3))
-            u[:, 0, 1], u[:, 0, 2], u[:, 1, 2] = -axes[:, 2], axes[:, 1], -axes[:, 0]
-            u -= u.transpose(0, 2, 1)
-            u2 = u @ u
-            rel = sn[..., None, None] * u[None] + one_minus[..., None, None] * u2[None]
-            rel[0] += np.eye(3)
-            rot = q0[None] @ rel
-        else:
-            rot[0] = q0
-        return Broadcast(scale=scale, rotation=rot, translation=trans, shape=shape, q0=q0, axis=axes, sin=sn, cos=cs)
+            sn, cs = jet_sincos(theta[None, :] * s[:k1])
+        return Broadcast(scale=scale, translation=trans, shape=shape, q0=q0, axis=axes, sin=sn, cos=cs)
 
     def desired(self, t, order: int, shape_all: np.ndarray | None = None) -> np.ndarray:
         """Jets of p* (order+1, T, n_l, 3) for the leaders, or for the given full shape.

@@ -92,7 +92,7 @@ class SwarmSim:
         self._alt = sc.altitude
         self._yaw = np.zeros(self.n)
         self._set_plan(self.planner.t, self.planner.states(), self.planner.inputs())
-        self.contacts: list[tuple[float, int, str]] = []
+        self.contacts: list[tuple[float, int, str, str]] = []  # (t, drone, wall, wall geom): first touch of each pair
         self._contact_seen: set = set()
         self.drone_contacts: list[tuple[float, int, int]] = []
         self.ref = self._reference()
@@ -171,7 +171,7 @@ class SwarmSim:
                     key = ("w", int(d_), wall)
                     if key not in self._contact_seen:
                         self._contact_seen.add(key)
-                        self.contacts.append((self.t, int(d_), wall))
+                        self.contacts.append((self.t, int(d_), wall, self.model.geom(int(g)).name))
 
 
 def _progress(frac: float, t0: float, label: str) -> None:
@@ -269,13 +269,13 @@ def _simulate(sim: SwarmSim, log_dt: float, progress: bool, on_log) -> RunResult
             passages.append({"name": op.name, "wall": w.name, "passed": bool(passed),
                              "crossing_times_s": [None if c is None else round(c, 4) for c in times],
                              "missed_by": [i for i in range(n) if times[i] is None or clear[i] is None or clear[i][1] != op.name]})
-    wall_contacts = [(t, i, w) for t, i, w in sim.contacts]
+    wall_contacts = sim.contacts
     track_rms = float(np.sqrt(err_sq / max(cnt, 1)))
     metrics = {
         "scenario": sc.name, "drone": str(sim.drone.path), "n_drones": n, "seed": sc.seed,
         "noise_m": sim.planner.config.noise_sigma,
         "wall_contacts": len(wall_contacts), "drone_contacts": len(sim.drone_contacts),
-        "contacts": [{"t": round(t, 4), "drone": i, "wall": w} for t, i, w in wall_contacts]
+        "contacts": [{"t": round(t, 4), "drone": i, "wall": w, "geom": g} for t, i, w, g in wall_contacts]
                     + [{"t": round(t, 4), "drone": i, "other_drone": j} for t, i, j in sim.drone_contacts],
         "min_wall_clearance_m": None if not np.isfinite(min_clear) else float(min_clear),
         "min_interagent_distance_m": float(min_inter),

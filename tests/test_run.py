@@ -46,7 +46,8 @@ def test_without_the_colinear_phase_the_window_blocks(tmp_path):
     by = {p["name"]: p for p in m["passages"]}
     assert by["flat-slit"]["passed"] and not by["single-file-window"]["passed"]
     assert m["wall_contacts"] > 0
-    assert any(c.get("wall") == "window-wall" for c in m["contacts"])  # names the wall and the drone
+    hits = [c for c in m["contacts"] if c.get("wall") == "window-wall"]  # names the wall, its geom, the drone
+    assert hits and all(c["geom"].startswith("wall:window-wall:") for c in hits)
     assert all(isinstance(c["drone"], int) for c in m["contacts"])
 
 

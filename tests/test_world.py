@@ -59,9 +59,11 @@ def test_figure8_at_3ms_rms_under_5cm(path):
     assert np.linalg.norm(log["vel"], axis=1).max() > 2.5  # it really flew fast
 
 
-def test_saturation_gives_no_nan_and_recovers():
+@pytest.mark.parametrize("path", MODELS, ids=["f450", "quad550"])
+def test_saturation_gives_no_nan_and_recovers(path):
     # 0.1 s of full thrust on the two front rotors and none on the rear ones: a violent pitch kick
-    met, log = fly_single(F450, "hover", 0, 5.0, start_ctrl=np.array([3.5, 3.5, 0.0, 0.0]))
+    fmax = load_drone(path).thrust_max
+    met, log = fly_single(path, "hover", 0, 5.0, start_ctrl=np.array([fmax[0], fmax[1], 0.0, 0.0]))
     assert met["finite"]
     err = np.linalg.norm(log["pos"] - log["ref"], axis=1)
     assert err[log["t"] > 4.0].max() < 0.05

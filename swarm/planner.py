@@ -294,43 +294,35 @@ class _FusedRK4:
         I = np.eye(N)
         M2 = M @ M
         M3 = M2 @ M
-        self.Phi = I + h * M + h ** 2 / 2 * M2 + h ** 3 / 6 * M3 + h ** 4 / 24 * M3 @ M
+        phi_ = I + h * M + h ** 2 / 2 * M2 + h ** 3 / 6 * M3 + h ** 4 / 24 * M3 @ M
         G1 = h / 6 * (I + h * M + h ** 2 / 2 * M2 + h ** 3 / 4 * M3)
         G2 = h / 6 * (4 * I + 2 * h * M + h ** 2 / 2 * M2)
         G3 = h / 6 * I
-        self.Lam = np.hstack([G1 @ E, h / 6 * (2 * I + h * M + h ** 2 / 2 * M2) @ E, h / 6 * (2 * I + h * M) @ E,
-                              h / 6 * E])
+        lam = np.hstack([G1 @ E, h / 6 * (2 * I + h * M + h ** 2 / 2 * M2) @ E, h / 6 * (2 * I + h * M) @ E,
+                         h / 6 * E])
+        # s+ = [Phi | Lam] [s; sigma_1..4] + exogenous
+        self.Big = np.ascontiguousarray(np.hstack([phi_, lam]))
         KM, KM2 = Ks @ M, Ks @ M2
-        self.Tb = np.vstack([Ks, Ks + h / 2 * KM, Ks + h / 2 * KM + h ** 2 / 4 * KM2,
-                             Ks + h * KM + h ** 2 / 2 * KM2 + h ** 3 / 4 * KM2 @ M])
+        self.Tb = np.ascontiguousarray(np.vstack([Ks, Ks + h / 2 * KM, Ks + h / 2 * KM + h ** 2 / 4 * KM2,
+                                                  Ks + h * KM + h ** 2 / 2 * KM2 + h ** 3 / 4 * KM2 @ M]))
         KE, KME, KM2E = Ks @ E, KM @ E, KM2 @ E
         self.C21 = h / 2 * KE
         self.C31, self.C32 = h ** 2 / 4 * KME, h / 2 * KE
         self.C41, self.C42, self.C43 = h ** 3 / 4 * KM2E, h ** 2 / 2 * KME, h * KE
-        # exogenous maps (applied to whole chunks)
-        self.rho_maps = (G1 @ F, G2 @ F, G3 @ F)
-        self.nu_map = (G1 + G2 + G3) @ G
-        self.x_maps = (h / 2 * Ks @ F, h / 2 * Ks @ G,                              # x2 from g1
-                       h ** 2 / 4 * KM @ F, h / 2 * Ks @ F, h ** 2 / 4 * KM @ G + h / 2 * Ks @ G,   # x3
-                       h ** 3 / 4 * KM2 @ F, h ** 2 / 2 * KM @ F, h * Ks @ F,
-                       h ** 3 / 4 * KM2 @ G + h ** 2 / 2 * KM @ G + h * Ks @ G)                   # x4
-        self.Us, self.Ur, self.Ug = Us, Ur, Ug
-        # the chunk's exogenous inputs [rho_1 rho_2 rho_3 nu] map to [G_k | x2 | x3 | x4] by one matrix
-        m = self.x_maps
+        # the chunk's exogenous inputs [rho_1 rho_2 rho_3 nu] (g_i = F rho_i + G nu) map to
+        # [G_k | x2 | x3 | x4] by one matrix: G_k = sum_i Gam_i g_i, and x2..x4 are the exogenous
+        # parts of the stage sgn arguments a2 = .. + h/2 K g1, a3 = .. + h^2/4 KM g1 + h/2 K g2,
+        # a4 = .. + h^3/4 KM^2 g1 + (h^2/2 KM + h K) g2
         zF = np.zeros((S, 3 * nl))
-        gk = np.hstack([self.rho_maps[0], self.rho_maps[1], self.rho_maps[2], self.nu_map])
-        x2 = np.hstack([m[0], zF, zF, m[1]])
-        x3 = np.hstack([m[2], m[3], zF, m[4]])
-        x4 = np.hstack([m[5], m[6] + m[7], zF, m[8]])
+        gk = np.hstack([G1 @ F, G2 @ F, G3 @ F, (G1 + G2 + G3) @ G])
+        x2 = np.hstack([h / 2 * Ks @ F, zF, zF, h / 2 * Ks @ G])
+        x3 = np.hstack([h ** 2 / 4 * KM @ F, h / 2 * Ks @ F, zF, h ** 2 / 4 * KM @ G + h / 2 * Ks @ G])
+        a4g2 = h ** 2 / 2 * KM + h * Ks
+        x4 = np.hstack([h ** 3 / 4 * KM2 @ F, a4g2 @ F, zF, h ** 3 / 4 * KM2 @ G + a4g2 @ G])
         self._exo = np.ascontiguousarray(np.vstack([gk, x2, x3, x4]).T)
-        self.Gk_size = N
-        self.S = S
+        self.Us, self.Ur, self.Ug = Us, Ur, Ug
+        self.N, self.S = N, S
         self._last = None
-        # s+ = [Phi | Lam] [s; sigma_1..4] + exogenous
-        self.Big = np.ascontiguousarray(np.hstack([self.Phi, self.Lam]))
-        self.Tb = np.ascontiguousarray(self.Tb)
-        for name in ("C21", "C31", "C32", "C41", "C42", "C43"):
-            setattr(self, name, np.ascontiguousarray(getattr(self, name)))
         self._z = np.zeros(N + 4 * S)
         self._buf = (np.zeros(N), np.zeros(N))
 
@@ -340,7 +332,7 @@ class _FusedRK4:
         r = rho.reshape(rho.shape[0], -1)
         inputs = np.hstack([r[0:2 * c:2], r[1:2 * c:2], r[2:2 * c + 1:2], noise.reshape(c, -1)])
         out = inputs @ self._exo  # one product: (c, N + 3S) = [G_k | x2 | x3 | x4], rows contiguous
-        N, S = self.Gk_size, self.S
+        N, S = self.N, self.S
         self.Gk, self.x2, self.x3, self.x4 = out[:, :N], out[:, N:N + S], out[:, N + S:N + 2 * S], out[:, N + 2 * S:]
         self.r1 = r[0:2 * c:2]
 

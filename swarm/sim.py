@@ -186,14 +186,14 @@ def _progress(frac: float, t0: float, label: str) -> None:
         sys.stderr.write("\n")
 
 
-def simulate(sim: SwarmSim, log_dt: float = 0.02, progress: bool = False, on_log=None) -> RunResult:
+def simulate(sim: SwarmSim, log_dt: float = 0.02, progress: bool = False) -> RunResult:
     """Run the whole scenario; collect logs, contacts, passages and metrics."""
     from .threads import single_blas_thread
     with single_blas_thread():
-        return _simulate(sim, log_dt, progress, on_log)
+        return _simulate(sim, log_dt, progress)
 
 
-def _simulate(sim: SwarmSim, log_dt: float, progress: bool, on_log) -> RunResult:
+def _simulate(sim: SwarmSim, log_dt: float, progress: bool) -> RunResult:
     sc = sim.sc
     total = sc.duration + sim.takeoff
     steps = int(round(total / sc.rates.physics_dt))
@@ -249,8 +249,6 @@ def _simulate(sim: SwarmSim, log_dt: float, progress: bool, on_log) -> RunResult
             logs["plan_x"].append(sim.planner.states().copy())
             logs["plan_u"].append(sim.planner.inputs().copy())
             logs["ctrl"].append(sim.ctrl.copy())
-            if on_log is not None:
-                on_log(sim)
             if progress:
                 _progress((k + 1) / steps, t0, sc.name)
     wall = time.perf_counter() - t0
@@ -263,12 +261,11 @@ def _simulate(sim: SwarmSim, log_dt: float, progress: bool, on_log) -> RunResult
     for w in walls:
         for op in w.openings:
             times = crossings[w.name]
-            clear = inside[w.name]
-            passed = all(c is not None for c in times) and all(cl is not None and cl[1] == op.name and cl[0] > -1e9
-                                                                for cl in clear)
-            passages.append({"name": op.name, "wall": w.name, "passed": bool(passed),
+            # a drone passed if it crossed the wall's plane inside this opening
+            missed = [i for i in range(n) if times[i] is None or inside[w.name][i][1] != op.name]
+            passages.append({"name": op.name, "wall": w.name, "passed": not missed,
                              "crossing_times_s": [None if c is None else round(c, 4) for c in times],
-                             "missed_by": [i for i in range(n) if times[i] is None or clear[i] is None or clear[i][1] != op.name]})
+                             "missed_by": missed})
     wall_contacts = sim.contacts
     track_rms = float(np.sqrt(err_sq / max(cnt, 1)))
     metrics = {

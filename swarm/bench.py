@@ -98,11 +98,17 @@ def bench_render() -> None:
     from . import scenario
     gl = select_gl("auto")
     sc = scenario.load("paper")
-    for w, h in ((640, 360), (1280, 720)):
-        with tempfile.TemporaryDirectory() as d:
-            res = render_scenario(sc, Path(d) / "b.mp4", width=w, height=h, fps=30, duration=10.0, progress=False)
-        print(f"render fast {w}x{h} ({gl}), 10 s clip: {res['fps_steady']:.1f} frames/s steady "
-              f"({res['fps_rendered']:.1f} with the {res['startup_s']:.1f} s worker start-up; physics and encoding included)")
+    for w, h, quality in ((640, 360, "fast"), (1280, 720, "fast"), (640, 360, "high")):
+        runs = []
+        for _ in range(3):  # this VM is noisy: the median of three clips
+            with tempfile.TemporaryDirectory() as d:
+                runs.append(render_scenario(sc, Path(d) / "b.mp4", width=w, height=h, fps=30, quality=quality,
+                                            duration=10.0, progress=False))
+        steady = sorted(r["fps_steady"] for r in runs)
+        mid = sorted(runs, key=lambda r: r["fps_steady"])[1]
+        print(f"render {quality} {w}x{h} ({gl}), 10 s clip: {steady[1]:.1f} frames/s steady, median of 3 "
+              f"({steady[0]:.1f}-{steady[2]:.1f}; {mid['fps_rendered']:.1f} with the {mid['startup_s']:.1f} s worker "
+              f"start-up; physics and encoding included)")
     with tempfile.TemporaryDirectory() as d:
         res = render_scenario(sc, Path(d) / "demo.mp4", width=1280, height=720, fps=30, progress=False)
     print(f"render whole paper demo 1280x720 30 fps ({res['frames']} frames): {res['wall_time_s']:.1f} s wall")

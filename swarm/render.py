@@ -166,6 +166,9 @@ def _worker(job: _Job, reports) -> None:
         if job.fast:  # software GL spends most of a frame on shadows, reflections, multisampling
             model.vis.quality.offsamples = 0
             model.vis.quality.shadowsize = 1
+            # and on vertices: llvmpipe's cost per frame is mostly the triangles of the round
+            # geoms (rotors, frames, halos), so tessellate them coarser than the default 28 x 16
+            model.vis.quality.numslices, model.vis.quality.numstacks = 16, 10
             # and on blending the see-through side walls and ceiling over the whole frame: hide them
             see_through = [g for g in range(model.ngeom) if model.geom(g).name in
                            ("corridor:left", "corridor:right", "corridor:ceiling")]

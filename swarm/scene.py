@@ -28,6 +28,9 @@ __all__ = ["Scene", "build_scene", "drone_prefix", "opening_polygon", "STRIP", "
 WRENCH_ABOVE = 32  # drones: above this, rotor thrusts are applied as body wrenches (see Scene)
 
 STRIP = 0.05  # m, strip height of walls with rotated openings
+# m, the floor plane's render grid (its third size): the lights are directional, so a coarse grid
+# looks the same as a fine one, and a 0.1 m grid cost software GL half of each frame
+FLOOR_GRID = 2.0
 
 
 def drone_prefix(i: int) -> str:
@@ -157,7 +160,7 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
     if corridor is not None:
         cx = (corridor.x_min + corridor.x_max) / 2
         lx = (corridor.x_max - corridor.x_min) / 2
-        wb.add_geom(name="corridor:floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[lx + 20, corridor.width / 2 + 20, 0.1],
+        wb.add_geom(name="corridor:floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[lx + 20, corridor.width / 2 + 20, FLOOR_GRID],
                     pos=[cx, 0, 0], material="floor")
         for sgn, part in ((1, "left"), (-1, "right")):
             nm = f"corridor:{part}"
@@ -172,7 +175,7 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
             for nm in _add_wall(wb, corridor, wall):
                 wall_names[nm] = wall.name
     else:
-        wb.add_geom(name="corridor:floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, 0.1], material="floor")
+        wb.add_geom(name="corridor:floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, FLOOR_GRID], material="floor")
     centroid = wb.add_body(name="centroid", mocap=True, pos=[0, 0, 2])
     centroid.add_camera(name="chase", pos=[-16, -9, 7], xyaxes=[0.49, -0.87, 0, 0.25, 0.14, 0.96], fovy=55)
     centroid.add_camera(name="side", pos=[0, -24, 1], xyaxes=[1, 0, 0, 0, 0.05, 1], fovy=50)

@@ -86,8 +86,8 @@ def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, 
     Each video is made by a worker process spawned for it: it runs the physics and draws every
     frame, so it owns a clean GL context (with MuJoCo 4.0.1 on Mesa's EGL, a second context in
     one process rendered 30x slower after ``Renderer.close()`` and sometimes crashed). This
-    process shows the progress and cleans up. Physics and drawing run in turn: the software
-    rasteriser already uses both cores, and the physics is under a tenth of a frame's time.
+    process shows the progress and cleans up. In the worker the physics runs in a thread one
+    frame ahead of the drawing, which releases the GIL inside MuJoCo's GL calls.
     """
     import multiprocessing as mp
     import queue
@@ -154,6 +154,7 @@ def _worker(job: _Job, reports) -> None:
     # encoder outlives the parent's clean-up of the temporary file
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
     try:
+        from concurrent.futures import ThreadPoolExecutor
         import imageio.v2 as imageio
         import mujoco
         from PIL import Image, ImageDraw, ImageFont
@@ -196,18 +197,29 @@ def _worker(job: _Job, reports) -> None:
                                         quality=7, output_params=["-preset", "ultrafast" if job.fast else "medium"])
         else:
             writer = _GifWriter(Path(job.path), job.fps)
-        with writer, single_blas_thread():
+        view = mujoco.MjData(model)  # what the frame shows, while the physics thread moves on
+
+        def advance(f: int) -> None:  # physics up to frame f's time
+            while sim.step_count < round((f + 1) * steps_per_frame):
+                sim.step()
+
+        with writer, single_blas_thread(), ThreadPoolExecutor(1) as physics:
+            pending = physics.submit(advance, 0)
             for f in range(n_frames):
-                while sim.step_count < round((f + 1) * steps_per_frame):
-                    sim.step()
+                pending.result()
+                view.qpos[:], view.mocap_pos[:], view.mocap_quat[:] = data.qpos, data.mocap_pos, data.mocap_quat
                 pos = data.qpos[sim.state.qp[:, :3]]
+                targets, t = sim.ref.pos.copy(), sim.t
+                err = float(formation_error(fm, sim.planner.states()[None, :, :1])[0])
+                if f + 1 < n_frames:  # the GL calls release the GIL: the next frame's physics runs meanwhile
+                    pending = physics.submit(advance, f + 1)
                 trail = np.concatenate([trail[:, 1:], pos[:, None]], axis=1)
-                data.mocap_pos[sim.scene.centroid_mocap] = pos.mean(axis=0)
-                mujoco.mj_kinematics(model, data)
-                mujoco.mj_camlight(model, data)
+                view.mocap_pos[sim.scene.centroid_mocap] = pos.mean(axis=0)
+                mujoco.mj_kinematics(model, view)
+                mujoco.mj_camlight(model, view)
                 tiles = []
                 for cam in job.cams:
-                    renderer.update_scene(data, camera=cam, scene_option=opt)
+                    renderer.update_scene(view, camera=cam, scene_option=opt)
                     scn = renderer.scene
                     if job.fast:
                         scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
@@ -222,7 +234,7 @@ def _worker(job: _Job, reports) -> None:
                         continue  # a scene this full gets no overlay geometry
                     for i, p in enumerate(pos):  # halo: leaders red, followers blue
                         mujoco.mjv_initGeom(add(), mujoco.mjtGeom.mjGEOM_SPHERE, [0.45, 0, 0], p, eye, halo[i])
-                    for p in sim.ref.pos:  # ghost: the planner's target
+                    for p in targets:  # ghost: the planner's target
                         mujoco.mjv_initGeom(add(), mujoco.mjtGeom.mjGEOM_SPHERE, [0.12, 0, 0], p, eye, ghost)
                     for i in range(n):  # trails, fading out
                         for k in range(trail_len - 1):
@@ -237,8 +249,7 @@ def _worker(job: _Job, reports) -> None:
                 frame = tiles[0] if len(tiles) == 1 else np.vstack(
                     [np.hstack(tiles[:2]), np.hstack([tiles[2], np.zeros_like(tiles[2])])])
                 img = Image.fromarray(frame)
-                err = float(formation_error(fm, sim.planner.states()[None, :, :1])[0])
-                ImageDraw.Draw(img).text((12, 8), f"t = {sim.t:6.2f} s   {_phase(sc, sim.t)}   formation error {err:.3f} m",
+                ImageDraw.Draw(img).text((12, 8), f"t = {t:6.2f} s   {_phase(sc, t)}   formation error {err:.3f} m",
                                          fill=(255, 255, 255), font=font)
                 writer.append_data(np.asarray(img))
                 if f % 10 == 0 or f == n_frames - 1:

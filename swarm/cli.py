@@ -98,13 +98,6 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    if args.cmd == "render":
-        from .render import select_gl
-        try:
-            select_gl(args.gl)
-        except _input_errors() as exc:
-            print(f"swarm render: error: {exc}", file=sys.stderr)
-            return 2
     try:
         return _COMMANDS[args.cmd](args)
     except _input_errors() as exc:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["GLError", "select_gl", "render_scenario", "cli_render", "CAMERAS"]
+__all__ = ["GLError", "select_gl", "check_options", "render_scenario", "cli_render", "CAMERAS"]
 
 CAMERAS = ("chase", "side", "top", "grid")
 
@@ -79,6 +79,24 @@ class _Job:
     suffix: str
 
 
+def check_options(output: Path, camera: str, width: int, height: int, fps: int, quality: str) -> None:
+    """Refuse, with a UsageError naming the option, what cannot be rendered or encoded."""
+    from .cli import UsageError
+    if camera not in CAMERAS:
+        raise UsageError(f"--camera {camera!r}: choose one of {', '.join(CAMERAS)}")
+    if quality not in ("fast", "high"):
+        raise UsageError(f"--quality {quality!r}: choose fast or high")
+    suffix = Path(output).suffix.lower()
+    if suffix not in (".mp4", ".gif"):
+        raise UsageError(f"{output}: the video must end in .mp4 or .gif")
+    if width < 16 or height < 16 or width > 3840 or height > 2160 or fps < 1:
+        raise UsageError(f"video size {width}x{height} at {fps} fps is out of range (16x16 .. 3840x2160, fps >= 1)")
+    if (suffix == ".mp4" or camera == "grid") and (width % 2 or height % 2):
+        why = "an mp4 (H.264 with 4:2:0 chroma)" if suffix == ".mp4" else "the grid (2 x 2 tiles)"
+        raise UsageError(f"video size {width}x{height}: {why} needs an even width and height, "
+                         f"e.g. {width - width % 2}x{height - height % 2}")
+
+
 def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, height: int = 720, fps: int = 30,
                     quality: str = "fast", duration: float | None = None, drone=None, progress: bool = True) -> dict:
     """Run the scenario and write its video; returns frames, wall time and frames per second.
@@ -96,16 +114,8 @@ def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, 
     from .io import atomic_path
     from .sim import _progress
 
-    from .cli import UsageError
-    if camera not in CAMERAS:
-        raise UsageError(f"--camera {camera!r}: choose one of {', '.join(CAMERAS)}")
-    if quality not in ("fast", "high"):
-        raise UsageError(f"--quality {quality!r}: choose fast or high")
+    check_options(output, camera, width, height, fps, quality)
     suffix = output.suffix.lower()
-    if suffix not in (".mp4", ".gif"):
-        raise UsageError(f"{output}: the video must end in .mp4 or .gif")
-    if width < 16 or height < 16 or width > 3840 or height > 2160 or fps < 1:
-        raise UsageError(f"video size {width}x{height} at {fps} fps is out of range (16x16 .. 3840x2160, fps >= 1)")
     if duration is not None:
         sc = replace(sc, duration=min(duration, sc.duration))
     cams = ("chase", "side", "top") if camera == "grid" else (camera,)
@@ -188,6 +198,15 @@ def _worker(job: _Job, reports) -> None:
         except (TypeError, OSError):  # older Pillow: fixed-size bitmap font
             font = None
         eye = np.eye(3).ravel()
+        def rgb(c):
+            return tuple(int(255 * v) for v in c[:3])
+
+        walls = ", ".join(w.name for w in sc.corridor.walls) if sc.corridor is not None else "none"
+        legend = [(f"{sc.name}: {len(fm.leaders)} leaders, {len(fm.followers)} followers", (255, 255, 255)),
+                  ("views: chase, side / top, this legend", (200, 200, 200)), (f"passages: {walls}", (200, 200, 200)),
+                  ("halo: leader", rgb(halo[fm.leaders[0]]))]
+        legend += [("halo: follower", rgb(halo[fm.followers[0]]))] if fm.followers else []
+        legend += [("sphere: planner target", rgb(ghost)), ("lines: neighbour graph", (77, 204, 255))]
         n_frames = int(round(sc.duration * job.fps))
         steps_per_frame = 1.0 / (job.fps * sc.rates.physics_dt)
         trail_len = max(2, job.fps // 2)  # half a second of each drone's path
@@ -249,8 +268,13 @@ def _worker(job: _Job, reports) -> None:
                 frame = tiles[0] if len(tiles) == 1 else np.vstack(
                     [np.hstack(tiles[:2]), np.hstack([tiles[2], np.zeros_like(tiles[2])])])
                 img = Image.fromarray(frame)
-                ImageDraw.Draw(img).text((12, 8), f"t = {t:6.2f} s   {_phase(sc, t)}   formation error {err:.3f} m",
-                                         fill=(255, 255, 255), font=font)
+                draw = ImageDraw.Draw(img)
+                draw.text((12, 8), f"t = {t:6.2f} s   {_phase(sc, t)}   formation error {err:.3f} m",
+                          fill=(255, 255, 255), font=font)
+                if len(tiles) > 1:  # the fourth tile: what the views show
+                    x0, y0, dy = job.width + 16, job.height + 12, max(14, job.height // 14)
+                    for k, (text, rgb) in enumerate(legend):
+                        draw.text((x0, y0 + k * dy), text, fill=rgb, font=font)
                 writer.append_data(np.asarray(img))
                 if f % 10 == 0 or f == n_frames - 1:
                     reports.put(f + 1)
@@ -282,6 +306,8 @@ def cli_render(args) -> int:
     from . import scenario
     sc = scenario.load(args.scenario)
     out = Path(args.output) if args.output else Path("renders") / f"{sc.name}.mp4"
+    check_options(out, args.camera, args.width, args.height, args.fps, args.quality)
+    select_gl(args.gl)  # before anything imports mujoco
     res = render_scenario(sc, out, camera=args.camera, width=args.width, height=args.height, fps=args.fps,
                           quality=args.quality, duration=args.duration, drone=args.drone)
     print(f"wrote {out}: {res['frames']} frames in {res['wall_time_s']:.1f} s ({res['fps_rendered']:.1f} frames/s, "

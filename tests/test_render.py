@@ -52,6 +52,34 @@ def test_short_render_has_exact_frames(tmp_path):
     assert not list(tmp_path.glob(".v.*"))  # no temporary left behind
 
 
+@pytest.mark.render
+def test_grid_render_tiles_three_views_and_a_legend(tmp_path):
+    out = tmp_path / "g.mp4"
+    code = (f"import sys; from swarm.cli import main; sys.exit(main(['render', '-o', r'{out}', '--duration', '0.3', "
+            f"'--fps', '10', '--camera', 'grid', '--width', '320', '--height', '180']))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    import imageio.v3 as iio
+    frames = iio.imread(out)
+    assert frames.shape == (3, 180, 320, 3)
+    f = frames[-1].astype(float)
+    tiles = [f[:90, :160], f[:90, 160:], f[90:, :160], f[90:, 160:]]
+    assert all(t.std() > 5.0 for t in tiles)  # three camera views and the legend, none blank
+    assert (tiles[3] > 100).any(axis=2).mean() > 0.01  # legend text on the black tile
+    assert min(np.abs(a - b).mean() for k, a in enumerate(tiles[:3]) for b in tiles[k + 1:3]) > 5.0  # three views
+
+
+@pytest.mark.parametrize("size, camera, suffix", [(("641", "360"), "chase", "mp4"), (("640", "361"), "grid", "gif")])
+def test_odd_size_that_cannot_be_encoded_exits_2(tmp_path, capsys, size, camera, suffix):
+    out = tmp_path / f"x.{suffix}"
+    rc = main(["render", "-o", str(out), "--width", size[0], "--height", size[1], "--camera", camera,
+               "--duration", "0.1"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "even width and height" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
 def test_unknown_camera_exits_2(tmp_path, capsys):
     rc = main(["render", "--camera", "fisheye", "-o", str(tmp_path / "x.mp4"), "--duration", "0.1"])
     assert rc == 2

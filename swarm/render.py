@@ -3,8 +3,8 @@
 ``MUJOCO_GL`` must be set before ``mujoco`` is first imported: :func:`select_gl` does that
 (``auto`` tries EGL, then OSMesa) and the CLI calls it before anything imports MuJoCo.
 Frames show each drone with a halo (leaders red, followers blue) and a half-second trail, its
-planner target as a ghost sphere, the neighbour graph (edges from each follower to its
-neighbours, the directed graph of the paper's Fig. 3d), the openings' frames, and a text
+planner target as a ghost sphere, the neighbour graph (an arrow from each neighbour j to the
+follower i that measures it, the directed graph of the paper's Fig. 3d), the openings' frames, and a text
 overlay with time, maneuver phase and formation error. The video is written to a temporary
 file and renamed at the end, so an interrupted render leaves nothing under the final name.
 """
@@ -193,6 +193,7 @@ def _worker(job: _Job, reports) -> None:
         halo = [np.array([0.95, 0.25, 0.2, 0.45] if i in fm.leaders else [0.2, 0.5, 1.0, 0.45], np.float32)
                 for i in range(n)]
         ghost = np.array([0.2, 1.0, 0.4, 0.35], np.float32)
+        edge_rgba = np.array([0.3, 0.8, 1.0, 1.0], np.float32)
         try:
             font = ImageFont.load_default(size=max(12, job.height // 30))
         except (TypeError, OSError):  # older Pillow: fixed-size bitmap font
@@ -206,7 +207,7 @@ def _worker(job: _Job, reports) -> None:
                   ("views: chase, side / top, this legend", (200, 200, 200)), (f"passages: {walls}", (200, 200, 200)),
                   ("halo: leader", rgb(halo[fm.leaders[0]]))]
         legend += [("halo: follower", rgb(halo[fm.followers[0]]))] if fm.followers else []
-        legend += [("sphere: planner target", rgb(ghost)), ("lines: neighbour graph", (77, 204, 255))]
+        legend += [("sphere: planner target", rgb(ghost)), ("arrows: neighbour graph, j -> i", (77, 204, 255))]
         n_frames = int(round(sc.duration * job.fps))
         steps_per_frame = 1.0 / (job.fps * sc.rates.physics_dt)
         trail_len = max(2, job.fps // 2)  # half a second of each drone's path
@@ -249,21 +250,33 @@ def _worker(job: _Job, reports) -> None:
                         return scn.geoms[scn.ngeom - 1]
 
                     room = scn.maxgeom - scn.ngeom
-                    if room < n * (trail_len + 1) + len(edges):
+                    if room < n * (trail_len + 1) + 3 * len(edges):
                         continue  # a scene this full gets no overlay geometry
                     for i, p in enumerate(pos):  # halo: leaders red, followers blue
                         mujoco.mjv_initGeom(add(), mujoco.mjtGeom.mjGEOM_SPHERE, [0.45, 0, 0], p, eye, halo[i])
                     for p in targets:  # ghost: the planner's target
                         mujoco.mjv_initGeom(add(), mujoco.mjtGeom.mjGEOM_SPHERE, [0.12, 0, 0], p, eye, ghost)
-                    for i in range(n):  # trails, fading out
+                    for i in range(n):  # trails, darker with age (opaque: blended lines cost llvmpipe twice)
                         for k in range(trail_len - 1):
                             g = add()
                             mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 3.0, trail[i, k], trail[i, k + 1])
-                            g.rgba = [*halo[i][:3], 0.8 * (k + 1) / trail_len]
-                    for i, j in edges:  # the neighbour graph
+                            g.rgba = [*(halo[i][:3] * (0.3 + 0.7 * (k + 1) / trail_len)), 1.0]
+                    fwd = np.array(scn.camera[0].forward)
+                    for i, j in edges:  # the neighbour graph: j -> i, follower i measures j
                         g = add()
-                        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 2.0, pos[i], pos[j])
-                        g.rgba = [0.3, 0.8, 1.0, 0.8]
+                        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 2.0, pos[j], pos[i])
+                        g.rgba = edge_rgba
+                        u = pos[i] - pos[j]
+                        length = np.linalg.norm(u)
+                        side = np.cross(u, fwd)  # the arrowhead's wings lie in the image plane
+                        if length < 1.2 or np.linalg.norm(side) < 1e-6 * length:
+                            continue
+                        u, side = u / length, side / np.linalg.norm(side)
+                        tip = pos[i] - 0.5 * u  # at the halo's rim
+                        for sgn in (1, -1):
+                            g = add()
+                            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 2.0, tip, tip - 0.7 * u + sgn * 0.3 * side)
+                            g.rgba = edge_rgba
                     tiles.append(renderer.render())
                 frame = tiles[0] if len(tiles) == 1 else np.vstack(
                     [np.hstack(tiles[:2]), np.hstack([tiles[2], np.zeros_like(tiles[2])])])

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["GLError", "select_gl", "check_options", "render_scenario", "cli_render", "CAMERAS"]
+__all__ = ["GLError", "select_gl", "check_options", "graph_segments", "render_scenario", "cli_render", "CAMERAS"]
 
 CAMERAS = ("chase", "side", "top", "grid")
 
@@ -53,6 +53,28 @@ def select_gl(choice: str = "auto") -> str:
             "osmesa": "OSMesa (Debian: apt-get install libosmesa6)"}
     need = " or ".join(hint[b] for b in (("egl", "osmesa") if choice == "auto" else (choice,)))
     raise GLError(f"no off-screen OpenGL back-end works ({choice}); install {need}")
+
+
+def graph_segments(pos: np.ndarray, edges, forward: np.ndarray, rim: float = 0.5, head: float = 0.7,
+                   wing: float = 0.3) -> np.ndarray:
+    """Line segments (M, 2, 3) that draw each edge (i, j) as an arrow from neighbour j to follower i.
+
+    The head's tip sits ``rim`` short of agent i (outside its halo) and its two wings lie in the
+    image plane (perpendicular to the camera's ``forward``), so the head reads from any view.
+    Edges shorter than ``rim + head``, or seen end-on, get no head.
+    """
+    segs = []
+    for i, j in edges:
+        segs.append((pos[j], pos[i]))
+        u = pos[i] - pos[j]
+        length = np.linalg.norm(u)
+        side = np.cross(u, forward)
+        if length < rim + head or np.linalg.norm(side) < 1e-6 * length:
+            continue
+        u, side = u / length, side / np.linalg.norm(side)
+        tip = pos[i] - rim * u
+        segs += [(tip, tip - head * u + wing * side), (tip, tip - head * u - wing * side)]
+    return np.array(segs, dtype=float).reshape(-1, 2, 3)
 
 
 def _phase(sc, t: float) -> str:
@@ -261,22 +283,10 @@ def _worker(job: _Job, reports) -> None:
                             g = add()
                             mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 3.0, trail[i, k], trail[i, k + 1])
                             g.rgba = [*(halo[i][:3] * (0.3 + 0.7 * (k + 1) / trail_len)), 1.0]
-                    fwd = np.array(scn.camera[0].forward)
-                    for i, j in edges:  # the neighbour graph: j -> i, follower i measures j
+                    for a, b in graph_segments(pos, edges, np.array(scn.camera[0].forward)):
                         g = add()
-                        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 2.0, pos[j], pos[i])
+                        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 2.0, a, b)
                         g.rgba = edge_rgba
-                        u = pos[i] - pos[j]
-                        length = np.linalg.norm(u)
-                        side = np.cross(u, fwd)  # the arrowhead's wings lie in the image plane
-                        if length < 1.2 or np.linalg.norm(side) < 1e-6 * length:
-                            continue
-                        u, side = u / length, side / np.linalg.norm(side)
-                        tip = pos[i] - 0.5 * u  # at the halo's rim
-                        for sgn in (1, -1):
-                            g = add()
-                            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 2.0, tip, tip - 0.7 * u + sgn * 0.3 * side)
-                            g.rgba = edge_rgba
                     tiles.append(renderer.render())
                 frame = tiles[0] if len(tiles) == 1 else np.vstack(
                     [np.hstack(tiles[:2]), np.hstack([tiles[2], np.zeros_like(tiles[2])])])

@@ -135,3 +135,24 @@ def test_plot_planner_only_run(tmp_path):
     assert main(["plot", str(tmp_path)]) == 0
     for f in ("trajectories.png", "tracking_errors.png", "control_inputs.png"):
         assert (tmp_path / "figures" / f).stat().st_size > 10_000
+
+
+def test_graph_arrows_point_from_neighbour_to_follower():
+    from swarm.render import graph_segments
+    pos = np.array([[0.0, 0, 2], [6, 0, 2], [3, 4, 2], [3, 4, 8]])
+    top = np.array([0.0, 0, -1])  # the top camera looks down
+    segs = graph_segments(pos, [(2, 0), (2, 1), (2, 3)], top)
+    # each edge's line, and a two-wing head on the two edges not seen end-on (2-3 is vertical)
+    assert segs.shape == (3 + 2 * 2, 2, 3)
+    np.testing.assert_allclose(segs[0], [pos[0], pos[2]])
+    u = (pos[2] - pos[0]) / 5.0
+    tip = pos[2] - 0.5 * u
+    for wing in segs[1:3]:
+        np.testing.assert_allclose(wing[0], tip)  # the head sits at follower 2, outside its halo
+        back = wing[1] - tip
+        assert np.dot(back, u) == pytest.approx(-0.7)  # swept back toward the neighbour
+        assert np.dot(back, top) == pytest.approx(0.0, abs=1e-12)  # in the image plane
+    assert np.allclose(segs[1, 1] + segs[2, 1], 2 * (tip - 0.7 * u))  # wings symmetric about the edge
+    np.testing.assert_allclose(segs[-1], [pos[3], pos[2]])  # end-on edge: the line alone
+    shifted = graph_segments(pos + [10.0, -3, 1], [(2, 0), (2, 1), (2, 3)], top)
+    np.testing.assert_allclose(shifted, segs + [10.0, -3, 1])  # translation invariant

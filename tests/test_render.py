@@ -39,28 +39,26 @@ def test_backend_renders_a_frame_that_is_not_blank(backend):
     assert std > 5.0  # a corridor, not a uniform colour
 
 
-@pytest.mark.render
-def test_short_render_has_exact_frames(tmp_path):
-    out = tmp_path / "v.mp4"
-    code = (f"import sys; from swarm.cli import main; sys.exit(main(['render', '-o', r'{out}', '--duration', '0.5', "
-            f"'--fps', '10', '--width', '160', '--height', '96']))")
+def _render_cli(out: Path, *args: str) -> np.ndarray:
+    """`swarm render -o OUT ARGS` in a fresh interpreter (the GL back-end is fixed at import); its frames."""
+    code = f"import sys; from swarm.cli import main; sys.exit(main(['render', '-o', r'{out}', *{list(args)!r}]))"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     import imageio.v3 as iio
-    frames = iio.imread(out)
+    return iio.imread(out)
+
+
+@pytest.mark.render
+def test_short_render_has_exact_frames(tmp_path):
+    frames = _render_cli(tmp_path / "v.mp4", "--duration", "0.5", "--fps", "10", "--width", "160", "--height", "96")
     assert frames.shape == (5, 96, 160, 3)  # duration x fps frames of the requested size
     assert not list(tmp_path.glob(".v.*"))  # no temporary left behind
 
 
 @pytest.mark.render
 def test_grid_render_tiles_three_views_and_a_legend(tmp_path):
-    out = tmp_path / "g.mp4"
-    code = (f"import sys; from swarm.cli import main; sys.exit(main(['render', '-o', r'{out}', '--duration', '0.3', "
-            f"'--fps', '10', '--camera', 'grid', '--width', '320', '--height', '180']))")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
-    import imageio.v3 as iio
-    frames = iio.imread(out)
+    frames = _render_cli(tmp_path / "g.mp4", "--duration", "0.3", "--fps", "10", "--camera", "grid",
+                         "--width", "320", "--height", "180")
     assert frames.shape == (3, 180, 320, 3)
     f = frames[-1].astype(float)
     tiles = [f[:90, :160], f[:90, 160:], f[90:, :160], f[90:, 160:]]

@@ -221,6 +221,7 @@ def _worker(job: _Job, reports) -> None:
         except (TypeError, OSError):  # older Pillow: fixed-size bitmap font
             font = None
         eye = np.eye(3).ravel()
+
         def rgb(c):
             return tuple(int(255 * v) for v in c[:3])
 
@@ -229,7 +230,7 @@ def _worker(job: _Job, reports) -> None:
                   ("views: chase, side / top, this legend", (200, 200, 200)), (f"passages: {walls}", (200, 200, 200)),
                   ("halo: leader", rgb(halo[fm.leaders[0]]))]
         legend += [("halo: follower", rgb(halo[fm.followers[0]]))] if fm.followers else []
-        legend += [("sphere: planner target", rgb(ghost)), ("arrows: neighbour graph, j -> i", (77, 204, 255))]
+        legend += [("sphere: planner target", rgb(ghost)), ("arrows: neighbour graph, j -> i", rgb(edge_rgba))]
         n_frames = int(round(sc.duration * job.fps))
         steps_per_frame = 1.0 / (job.fps * sc.rates.physics_dt)
         trail_len = max(2, job.fps // 2)  # half a second of each drone's path
@@ -296,8 +297,8 @@ def _worker(job: _Job, reports) -> None:
                           fill=(255, 255, 255), font=font)
                 if len(tiles) > 1:  # the fourth tile: what the views show
                     x0, y0, dy = job.width + 16, job.height + 12, max(14, job.height // 14)
-                    for k, (text, rgb) in enumerate(legend):
-                        draw.text((x0, y0 + k * dy), text, fill=rgb, font=font)
+                    for k, (text, colour) in enumerate(legend):
+                        draw.text((x0, y0 + k * dy), text, fill=colour, font=font)
                 writer.append_data(np.asarray(img))
                 if f % 10 == 0 or f == n_frames - 1:
                     reports.put(f + 1)

@@ -65,7 +65,7 @@ def test_same_seed_same_numbers(switching):
 
 def test_linear_cost_sparse_coupling():
     """Large lattices use sparse coupling and step without densifying: the stored nonzeros of the
-    coupling W and of the implicit step's sigma -> state (Lambda) and sigma -> v (Gamma) maps grow
+    coupling W (CSR, as the compiled laws take it) and of the implicit step's sigma -> state (Lambda) and sigma -> v (Gamma) maps grow
     linearly in n (per agent about the same at 100 and 400 agents), so a step's cost does."""
     import scipy.sparse as sp
     from swarm.planning.lattice import lattice_formation
@@ -79,10 +79,10 @@ def test_linear_cost_sparse_coupling():
         keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), r[list(fm.leaders)])]
         pl = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 2), np.hstack([r, np.zeros_like(r)]),
                      PlannerConfig(law="follower", dt=1e-3))
-        assert sp.issparse(pl.W) and pl._fused is None
+        assert pl._fused is None
         resp = pl._response
         assert sp.issparse(resp.lam)
-        nnz = [pl.W.nnz, resp.lam.nnz, resp.gam.nnz if sp.issparse(resp.gam) else np.count_nonzero(resp.gam)]
+        nnz = [pl._loop.w_val.size, resp.lam.nnz, resp.gam.nnz if sp.issparse(resp.gam) else np.count_nonzero(resp.gam)]
         per_agent.append(np.array(nnz) / n)
         pl.run(0.02)
         assert np.isfinite(pl.X).all() and pl.relay_unconverged == 0

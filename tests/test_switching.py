@@ -19,7 +19,8 @@ from swarm.cli import main
 from swarm.planning.dynamics import Integrator, c2_measured, design_gains, leader_transient_sup
 from swarm.planning.formation import FormationError, follower_matrix
 from swarm.planning.maneuver import Keyframe, Schedule, rotation_from_rpy, to_derivatives
-from swarm.planning.planner import (LAWS, Planner, PlannerConfig, _relay_csr, desired_positions, fastest_mode,
+from swarm.planning.laws import relay_gauss_seidel
+from swarm.planning.planner import (LAWS, Planner, PlannerConfig, desired_positions, fastest_mode,
                                     formation_error_final, relay_solve)
 
 ORDERS = (1, 2, 3, 4, 5)
@@ -120,7 +121,7 @@ def test_relay_solver_is_exact_on_the_coupled_follower1_problem():
             assert relay_solve(csr, a, s_sparse) > 0
             np.testing.assert_allclose(s_sparse, sigma, atol=1e-12)
             s_gs = np.zeros(S)
-            if _relay_csr(csr.indptr, csr.indices, csr.data, np.diag(gam).copy(), a, s_gs, 1e-14, 2000) > 0:
+            if relay_gauss_seidel(csr.indptr, csr.indices, csr.data, np.diag(gam).copy(), a, s_gs, 1e-14, 2000) > 0:
                 np.testing.assert_allclose(s_gs, sigma, atol=1e-10)
 
 

@@ -56,6 +56,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numba import njit
 
+from . import laws
 from .comm import CommChannel
 from .dynamics import Gains, Integrator, leader_closed_loop
 from .formation import FollowerMatrix
@@ -67,7 +68,6 @@ __all__ = ["PlannerConfig", "Planner", "Trajectory", "LAWS", "SWITCHINGS", "form
 
 LAWS = ("follower", "follower1", "followerr", "rea")
 SWITCHINGS = ("implicit", "explicit", "boundary")
-_SPARSE_ABOVE = 48  # agents
 _FUSED_MAX = 800    # state size up to which the fused dense RK4 is used
 _RK4_REACH = 2.5    # dt * |fastest closed-loop eigenvalue| allowed (RK4 is stable up to about 2.8)
 
@@ -178,20 +178,22 @@ class Planner:
         # coupling matrix in internal column order
         W = (fm.omega_hat if config.law == "follower1" else fm.omega_bar)[:, self.order]
         self._Wff = W[:, self.nl:]
-        self.W = sp.csr_matrix(W) if self.n > _SPARSE_ABOVE else W
-        bar = config.law != "follower1" and np.array_equal(self._Wff, np.eye(self.nf))
-        self._wfl = np.ascontiguousarray(W[:, :self.nl]) if bar else None  # Omega_bar: W = [W_fl | I]
         y0 = X0 @ self.Ct
         eta0 = y0 @ self.Cpinv.T  # observers start from the first measurement
         parts = [X0.ravel(), eta0.ravel()]
-        self.edges = np.zeros((0, 2), dtype=int)
+        self.edges, wts = np.zeros((0, 2), dtype=int), np.zeros(0)
         if config.law == "followerr":
             rows, cols = np.nonzero(W[:, :] * (1 - np.eye(W.shape[0], W.shape[1], k=self.nl)))
             ii = rows + self.nl
-            self.edges = np.stack([ii, cols], axis=1)           # (E, 2) internal indices
+            self.edges = np.stack([ii, cols], axis=1)           # (E, 2) internal indices, by follower
             wts = -W[rows, cols]
-            self.S = sp.csr_matrix((wts, (rows, np.arange(len(rows)))), shape=(self.nf, len(rows)))
             parts.append(((y0[ii] - y0[cols]) @ self.Cpinv.T).ravel())
+        Wc = sp.csr_matrix(W)
+        Wc.sort_indices()
+        self._loop = laws.make_loop(config.law, self.n, self.nl, self.c1, self.c2, self.Ct, self.Lt, self.Kt,
+                                    self.Kbt, Wc, self.edges, wts)
+        q = agent.C.shape[0]
+        self._no_sigma, self._no_comm = np.zeros((self.nf, 3)), (np.zeros((0, 3 * m)), np.zeros((0, q)))
         self.s = np.concatenate(parts)
         self._t_base, self._k = self.t, 0  # t = t_base + k dt (no drift over long runs)
         self._refs, self._ref_k0 = None, 0
@@ -248,24 +250,22 @@ class Planner:
         rel = s[2 * n3:].reshape(-1, 3 * self.m) if self.config.law == "followerr" else None
         return X, eta, rel
 
-    def _couple(self, Z: np.ndarray) -> np.ndarray:
-        """W Z (nf, 3m) for agent rows Z (n, 3m). Under the Omega_bar laws the followers' block is
-        exactly I (eq. zero1), so W Z = W_fl Z_l + Z_f: a dense (nf x nl) product, no sparse one."""
-        if self._wfl is not None:
-            return self._wfl @ Z[:self.nl] + Z[self.nl:]
-        return self.W @ Z
+    def _mode(self, sigma):
+        """The kernels' switching mode and the sigma to hold (see :mod:`swarm.planning.laws`)."""
+        if sigma is not None:
+            return laws.HELD, np.ascontiguousarray(sigma, dtype=float)
+        return (laws.SATURATED if self.config.switching == "boundary" else laws.SIGN), self._no_sigma
 
-    def _sliding(self, X, eta, eta_rel, comm=None) -> np.ndarray:
-        """The followers' sliding variables v (nf, 3): the argument of sgn in the follower law.
-        ``comm``: the held corrections of what the followers received (communication faults)."""
-        law = self.config.law
-        if law in ("follower", "follower1"):            # eq. (follower) / (follower1)
-            z = self._couple(eta)
-        elif law == "rea":                              # eq. (rea)
-            z = self._couple(X)
-        else:
-            return (self.S @ eta_rel) @ self.Kt         # eq. (followerr)
-        return (z if comm is None else z + comm[0]) @ self.Kt
+    def _comm(self, comm):
+        return (self._no_comm if comm is None else
+                (np.ascontiguousarray(comm[0]), self._no_comm[1] if comm[1] is None else np.ascontiguousarray(comm[1])))
+
+    def _sliding(self, s: np.ndarray, comm=None) -> np.ndarray:
+        """The followers' sliding variables v (nf, 3) of the flat state s: the argument of sgn in
+        the follower law. ``comm``: the held corrections of what the followers received."""
+        v = np.empty((self.nf, 3))
+        laws.sliding_into(self._loop, np.ascontiguousarray(s), self._comm(comm)[0], v)
+        return v
 
     def _packets(self, X, eta, y) -> np.ndarray:
         """What every agent sends its followers (n, size): eta and y (observer laws), or x (rea)."""
@@ -283,48 +283,28 @@ class Planner:
         return d[:, :m3], d[:, :m3] @ self.Ct - d[:, m3:]
 
     def _rhs(self, s, rho, noise, sigma=None, comm=None):
-        """Closed-loop derivative of the flat state s.
+        """Closed-loop derivative of the flat state s (:func:`swarm.planning.laws.rhs_into`).
 
         ``rho`` (nl, 3): the leaders' exogenous input; ``noise`` (n, q); ``sigma`` (nf, 3)
         replaces sgn(v) when given (the right-hand side is then linear in all its arguments);
         ``comm``: the corrections of :meth:`_received`, held over the step.
-        Returns (ds, u (n, 3), v (nf, 3)). A x + B u of the integrator chain is a shift of the
-        (m, 3) blocks with u in the last one (the same numbers as the products with A and B).
+        Returns (ds, u (n, 3), v (nf, 3)).
         """
-        X, eta, eta_rel = self._split(s)
-        nl, n3 = self.nl, self.n * 3 * self.m
-        y = X @ self.Ct + noise
-        innov = eta @ self.Ct - y
-        u = np.empty((self.n, 3))
-        u[:nl] = eta[:nl] @ self.Kbt + rho            # eq. (vi2)
-        v = self._sliding(X, eta, eta_rel, comm)
-        u[nl:] = self.c1 * v + self.c2 * (self._sgn(v) if sigma is None else sigma)
-        ds = np.empty(s.size)
-        dX = ds[:n3].reshape(X.shape)
-        deta = ds[n3:2 * n3].reshape(eta.shape)
-        _chain_into(X, u, dX)
-        _chain_into(eta, u, deta)
-        deta += innov @ self.Lt
-        law = self.config.law
-        if law in ("follower", "follower1"):
-            ci = self._couple(innov)
-            deta[nl:] += self.c1 * (ci if comm is None else ci + comm[1]) @ self.Lt
-        if law == "followerr":
-            i, j = self.edges[:, 0], self.edges[:, 1]
-            drel = ds[2 * n3:].reshape(eta_rel.shape)
-            _chain_into(eta_rel, u[i] - u[j], drel)
-            drel += (eta_rel @ self.Ct - (y[i] - y[j])) @ self.Lt
-        # (under rea and followerr the followers' own observers are unused; leaders keep theirs)
+        mode, sig = self._mode(sigma)
+        c0, c1 = self._comm(comm)
+        ds, u, v = np.empty(self.s.size), np.empty((self.n, 3)), np.empty((self.nf, 3))
+        laws.rhs_into(self._loop, np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(rho, dtype=float),
+                      np.ascontiguousarray(noise, dtype=float), sig, mode, self.config.boundary_layer, c0, c1, ds, u, v)
         return ds, u, v
 
     def _rk4(self, s, rho, noise, sigma=None, comm=None):
         """One classical RK4 step of the right-hand side; (s+, u and v of the first stage)."""
-        h = self.config.dt
-        k1, u, v = self._rhs(s, rho[0], noise, sigma, comm)
-        k2 = self._rhs(s + h / 2 * k1, rho[1], noise, sigma, comm)[0]
-        k3 = self._rhs(s + h / 2 * k2, rho[1], noise, sigma, comm)[0]
-        k4 = self._rhs(s + h * k3, rho[2], noise, sigma, comm)[0]
-        return s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), u, v
+        mode, sig = self._mode(sigma)
+        c0, c1 = self._comm(comm)
+        out, u, v = np.empty(s.size), np.empty((self.n, 3)), np.empty((self.nf, 3))
+        laws.rk4_into(self._loop, s, rho, noise, sig, mode, self.config.boundary_layer, c0, c1, self.config.dt,
+                      out, u, v)
+        return out, u, v
 
     def step(self) -> None:
         """Advance one RK4 step of length dt (switching term as ``config.switching`` says)."""
@@ -339,15 +319,7 @@ class Planner:
                 self.s, self.u, v = self._rk4(self.s, rho, noise, comm=comm)
                 self.sigma = self._sgn(v)
             else:                                       # implicit: sigma held over the step
-                s0, u, _ = self._rk4(self.s, rho, noise, self._response.zero, comm)
-                X, eta, rel = self._split(s0)
-                a = self._sliding(X, eta, rel, comm).ravel()
-                sigma = self.sigma.ravel().copy()
-                self._count(self._response.solve(a, sigma))
-                self.s = s0 + self._response.lam @ sigma
-                self.sigma = sigma.reshape(self.nf, 3)
-                u[self.nl:] += self.c2 * self.sigma
-                self.u = u
+                self.s, self.u, self.sigma = self._response.step(self, rho, noise, self._comm(comm))
         self._k += 1
         self.t = self._t_base + self._k * h
 
@@ -398,13 +370,6 @@ class Planner:
     def run(self, t_end: float, log_every: int = 1):
         """Step to ``t_end``; returns (times (T,), states (T, n, m, 3), inputs (T, n, 3))."""
         return tuple(self.simulate(t_end, log_every)[:3])
-
-
-def _chain_into(Z: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
-    """out = Z A^T + u B^T for the integrator chain: rows of (m, 3) blocks shifted up one block,
-    u in the last block."""
-    out[:, :-3] = Z[:, 3:]
-    out[:, -3:] = u
 
 
 def formation_error(fm: FollowerMatrix, states: np.ndarray) -> np.ndarray:
@@ -473,8 +438,7 @@ class _SigmaResponse:
                 sig = np.zeros((nf, 3))
                 sig[members, k] = 1.0
                 ds = pl._rk4(np.zeros(N), z_r, z_n, sig)[0]
-                X, eta, rel = pl._split(ds)
-                dv = pl._sliding(X, eta, rel).ravel()
+                dv = pl._sliding(ds).ravel()
                 seen_s, seen_v = np.zeros(N, bool), np.zeros(3 * nf, bool)
                 for a in members:
                     col = 3 * a + k
@@ -498,14 +462,23 @@ class _SigmaResponse:
         _require_negative_diagonal(self.diag)
         self.tol, self.max_sweeps = pl.config.relay_tol, pl.config.relay_max_sweeps
 
-    def solve(self, a: np.ndarray, sigma: np.ndarray) -> int:
-        """sigma in Sgn(a + Gam sigma), in place from the warm start ``sigma``: Gauss-Seidel
-        sweeps, then (if they did not settle) block principal pivoting. Returns the pivoting
-        iterations (0 if the sweeps settled, -1 if unsolved)."""
-        g = self.gam
-        if _relay_csr(g.indptr, g.indices, g.data, self.diag, a, sigma, self.tol, self.max_sweeps) > 0:
-            return 0
-        return relay_solve(g, a, sigma)
+    def step(self, pl: Planner, rho, noise, comm):
+        """The implicit step from ``pl.s``: s0+ (sigma = 0), a = v(s0+), sigma in Sgn(a + Gam sigma)
+        from the warm start ``pl.sigma`` (Gauss-Seidel sweeps; block principal pivoting where they
+        did not settle), s+ = s0+ + Lam sigma. One compiled call in the common case. Returns
+        (s+, u (n, 3), sigma (nf, 3))."""
+        g, lam = self.gam, self.lam
+        out, u, a = np.empty(pl.s.size), np.empty((pl.n, 3)), np.empty(3 * pl.nf)
+        sigma = pl.sigma.ravel().copy()
+        if laws.implicit_step_into(pl._loop, pl.s, rho, noise, self.zero, comm[0], comm[1], pl.config.dt, g.indptr,
+                               g.indices, g.data, self.diag, lam.indptr, lam.indices, lam.data, self.tol,
+                               self.max_sweeps, sigma, a, out, u) > 0:
+            pl._count(0)
+        else:
+            pl._count(relay_solve(g, a, sigma))
+            out += lam @ sigma
+            u[pl.nl:] += pl.c2 * sigma.reshape(pl.nf, 3)
+        return out, u, sigma.reshape(pl.nf, 3)
 
 
 def _greedy_colouring(conflict) -> np.ndarray:
@@ -587,34 +560,6 @@ def relay_solve(gam, a: np.ndarray, sigma: np.ndarray, x0: np.ndarray | None = N
         state[bad & lo] = -1
         state[bad & off] = 0
     sigma[:] = np.clip(x, -1.0, 1.0)
-    return -1
-
-
-@njit(cache=True)
-def _relay_csr(indptr, indices, data, diag, a, sigma, tol, max_sweeps):
-    """Projected Gauss-Seidel for sigma in Sgn(a + Gam sigma), Gam in CSR form (its diagonal, < 0,
-    also as ``diag``), in place from the warm start ``sigma``.
-
-    Row k: sigma_k = clip(-(a_k + sum_{j != k} Gam_kj sigma_j) / Gam_kk, -1, 1), the value that
-    zeroes v+_k, saturated. Returns the sweeps used, or -1 if the largest change of the last
-    sweep was still above tol after max_sweeps.
-    """
-    S = a.size
-    for sweep in range(max_sweeps):
-        change = 0.0
-        for k in range(S):
-            r = a[k]
-            for p in range(indptr[k], indptr[k + 1]):
-                j = indices[p]
-                if j != k:
-                    r += data[p] * sigma[j]
-            x = min(max(-r / diag[k], -1.0), 1.0)
-            d = abs(x - sigma[k])
-            if d > change:
-                change = d
-            sigma[k] = x
-        if change <= tol:
-            return sweep + 1
     return -1
 
 

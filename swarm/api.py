@@ -45,7 +45,6 @@ def design(scenario: Scenario) -> Scenario:
     """
     from .planning.design import DesignError, DroneLimits, design_maneuver  # loads scipy.optimize, cvxpy
     from .world.drone import load_drone  # MuJoCo: the drone's radius and thrust come from its model
-    from .world.scene import STRIP
     from .world.tracker import TrackerGains
     if not isinstance(scenario, Scenario):
         raise TypeError(f"expected a Scenario (from swarm.load_scenario), got {type(scenario).__name__}")
@@ -55,7 +54,7 @@ def design(scenario: Scenario) -> Scenario:
                                       '(write design = "auto" and a speed instead of the keyframes)')
     drone = load_drone(scenario.drone)
     limits = DroneLimits(radius=drone.radius, max_thrust_accel=drone.max_thrust / drone.mass,
-                         max_tilt_deg=TrackerGains().max_tilt_deg, edge_tolerance=STRIP,
+                         max_tilt_deg=TrackerGains().max_tilt_deg,
                          bounding_radius=drone.bounding_radius)
     try:
         done = design_maneuver(scenario.formation, scenario.corridor, limits, speed=spec.speed, margin=spec.margin,
@@ -256,7 +255,7 @@ def fly(scenario: Scenario, drone: str | os.PathLike | None = None, seed: int | 
         sc = replace(sc, drone=Path(drone).resolve())
     check_flight(sc)
     from .world.loop import SwarmSim, simulate  # the world loads MuJoCo: only when flying
-    sim = SwarmSim(sc)
+    sim = SwarmSim(sc, visual=False)  # nobody renders this flight
     res = simulate(sim, progress=progress, timeout=timeout)
     m = res.metrics
     passages = tuple(Passage(name=p["name"], wall=p["wall"], passed=bool(p["passed"]),

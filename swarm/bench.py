@@ -92,12 +92,12 @@ def bench_run(reps: int = 3) -> None:
     from .world.loop import SwarmSim, simulate
     for name in ("paper", "swarm70"):
         sc = scenario.load(name)
-        simulate(SwarmSim(replace(sc, duration=0.1)))  # warm-up: loads the compiled kernels
+        simulate(SwarmSim(replace(sc, duration=0.1), visual=False))  # warm-up: loads the compiled kernels
         rtf = []
         for _ in range(reps):
-            res = simulate(SwarmSim(sc))
+            res = simulate(SwarmSim(sc, visual=False))
             rtf.append(res.metrics["real_time_factor"])
-        sim = SwarmSim(sc)
+        sim = SwarmSim(sc, visual=False)
         steps = int(round(sc.duration / sc.rates.physics_dt))
         t0 = time.perf_counter()
         for _ in range(steps):

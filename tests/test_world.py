@@ -134,6 +134,42 @@ def test_wrench_mode_flies_like_the_actuators(path):
     np.testing.assert_allclose(la["ctrl"], lb["ctrl"], atol=1e-4)
 
 
+def test_a_world_nobody_renders_flies_the_same_without_its_visual_geoms():
+    """visual=False leaves out the drones' visual-only geoms and the openings' frames: the same
+    masses and inertias, the same logs bit for bit (swarm70 for 1 s: wrench mode, 70 drones),
+    and far fewer geoms."""
+    import swarm
+    from swarm.world.loop import SwarmSim, simulate
+    sc = swarm.load_scenario("swarm70", overrides={"duration": 1.0})
+    shown, bare = SwarmSim(sc), SwarmSim(sc, visual=False)
+    a, b = shown.model, bare.model
+    assert b.ngeom < a.ngeom / 4
+    for f in ("body_mass", "body_inertia", "body_ipos", "body_iquat"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    la, lb = simulate(shown).log, simulate(bare).log
+    for k in ("pos", "quat", "vel", "ctrl"):
+        np.testing.assert_array_equal(la[k], lb[k], err_msg=k)
+
+
+@pytest.mark.parametrize("hull_mass", ["", ' mass="0.3"'], ids=["only-the-visual-geom-has-mass", "both-have"])
+def test_visual_geoms_that_carry_mass_are_kept(tmp_path, hull_mass):
+    """A drone file whose visual geom has mass (no <inertial>: the body's inertia comes from its
+    geoms) keeps it, and every other geom, without visuals: leaving it out would change the
+    drone's inertia. With the file's own <inertial> the same geom carries nothing and goes."""
+    import re
+    text = F450.read_text().replace('name="plate" class="visual"', 'name="plate" class="visual" mass="0.2"')
+    text = re.sub(r"<inertial [^>]*/>", "", text).replace('name="hull" class="collision"',
+                                                           f'name="hull" class="collision"{hull_mass}')
+    heavy = tmp_path / "heavy.xml"
+    heavy.write_text(text)
+    pos = np.array([[0.0, 0.0, 1.0]])
+    full, bare = build_scene(None, heavy, pos).model, build_scene(None, heavy, pos, visual=False).model
+    assert bare.ngeom == full.ngeom
+    np.testing.assert_array_equal(full.body_mass, bare.body_mass)
+    light = build_scene(None, F450, pos, visual=False).model
+    assert light.ngeom < full.ngeom
+
+
 # ----------------------------------------------------------------------------- unnamed elements
 def test_unnamed_fixture_really_has_no_names():
     m = mujoco.MjModel.from_xml_path(str(UNNAMED))

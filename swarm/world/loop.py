@@ -142,17 +142,18 @@ class SwarmSim:
     default, so ``planner`` is exactly as far as the physics; :meth:`plan_ahead` (which
     :func:`simulate` calls) lets it run ahead, the same numbers. ``plan`` is the current planner
     interval, ``plan.after`` what the planner's accessors returned after its step (the log reads it).
+    ``visual=False``: the world without what only shows (``build_scene``), for runs nobody renders.
     """
 
     def __init__(self, sc: Scenario, drone: str | Path | None = None, noise: float | None = None,
-                 gains: TrackerGains = TrackerGains()):
+                 gains: TrackerGains = TrackerGains(), visual: bool = True):
         self.sc = sc
         self.rng = np.random.default_rng(sc.seed)
         self.drone: DroneModel = load_drone(drone or sc.drone)
         self.planner = build.make_planner(sc, self.rng, noise=noise)
         self.m = sc.agent.m
         pos0 = start_positions(sc)
-        self.scene = build_scene(sc.corridor, self.drone.path, pos0, sc.rates.physics_dt)
+        self.scene = build_scene(sc.corridor, self.drone.path, pos0, sc.rates.physics_dt, visual=visual)
         self.model = self.scene.model
         # the trackers read the state, not the IMU: the drone file's sensors are not evaluated (its
         # accelerometer needs mj_rnePostConstraint over every body: 11 % of a 70-drone step)

@@ -5,12 +5,9 @@ elements may be unnamed: the world finds them by id); wall geoms are ``wall:{wal
 the corridor's own geoms ``corridor:{part}``; the cameras ``chase``, ``side``, ``top`` ride
 on the mocap body ``centroid`` that the simulation keeps at the swarm's centre.
 
-A wall's opening may be rotated in the wall plane, which boxes aligned with the wall cannot
-cut out. The wall is therefore built of horizontal strips ``STRIP`` high: a strip is open only
-where its whole band lies inside the (rotated) opening, so the physical hole is never larger
-than the declared opening; at a slanted edge the wall reaches in by at most
-``STRIP / tan(edge angle)`` (8.7 cm for the paper's 30 deg slot). A visual-only frame
-outlines the exact opening.
+A passage wall is its solid part cut into convex pieces (:mod:`swarm.world.walls`): boxes, and
+prisms (convex meshes) where an opening is rotated, so the physical hole is the declared
+opening. A visual-only frame outlines each opening.
 """
 
 from __future__ import annotations
@@ -20,15 +17,15 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from numba import njit
 
-from ..scenario import Corridor, Opening, Wall
+from ..scenario import Corridor, Wall
 from .drone import load_drone
+from .walls import opening_polygon, wall_pieces
 
-__all__ = ["Scene", "build_scene", "drone_prefix", "opening_polygon", "STRIP", "WRENCH_ABOVE"]
+__all__ = ["Scene", "build_scene", "drone_prefix", "opening_polygon", "WRENCH_ABOVE"]
 
 WRENCH_ABOVE = 32  # drones: above this, rotor thrusts are applied as body wrenches (see Scene)
-
-STRIP = 0.05  # m, strip height of walls with rotated openings
 # m, the floor plane's render grid (its third size): the lights are directional, so a coarse grid
 # looks the same as a fine one, and a 0.1 m grid cost software GL half of each frame
 FLOOR_GRID = 2.0
@@ -36,35 +33,6 @@ FLOOR_GRID = 2.0
 
 def drone_prefix(i: int) -> str:
     return f"d{i}/"
-
-
-def opening_polygon(op: Opening) -> np.ndarray:
-    """Corners (4, 2) of the opening in the wall plane (y, z), counter-clockwise."""
-    c, s = np.cos(np.radians(op.angle_deg)), np.sin(np.radians(op.angle_deg))
-    local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * [op.width / 2, op.height / 2]
-    return np.array([[op.y + c * u - s * v, op.z + s * u + c * v] for u, v in local])
-
-
-def _section(poly: np.ndarray, z: float):
-    """The y-interval of the convex polygon at height z (or None)."""
-    ys = []
-    for k in range(4):
-        (ya, za), (yb, zb) = poly[k], poly[(k + 1) % 4]
-        if min(za, zb) <= z <= max(za, zb):
-            ys.extend([ya, yb] if abs(zb - za) < 1e-12 else [ya + (z - za) / (zb - za) * (yb - ya)])
-    return (min(ys), max(ys)) if ys else None
-
-
-def _interval_at(op: Opening, z0: float, z1: float):
-    """The y-interval where the whole band z in [z0, z1] lies inside the opening (or None).
-
-    For a convex opening this is the intersection of its sections at z0 and z1."""
-    poly = opening_polygon(op)
-    a, b = _section(poly, z0), _section(poly, z1)
-    if a is None or b is None:
-        return None
-    lo, hi = max(a[0], b[0]), min(a[1], b[1])
-    return (lo, hi) if hi > lo else None
 
 
 @dataclass(frozen=True)
@@ -105,21 +73,35 @@ class Scene:
         if self.thrust_mode == "actuators":
             data.ctrl[self.actuators] = f
             return
-        q = data.qpos[self.drone_qpos[:, None] + np.arange(3, 7)[None, :]]
-        rot = _quat_to_mat(q)  # from qpos: the configuration this mj_step will use (xmat is one step old)
-        wb = (f @ self.wrench.T).reshape(-1, 2, 3)  # (N, [force, torque], 3) in the body frame
-        data.xfrc_applied[self.drone_bodies] = (wb @ rot.transpose(0, 2, 1)).reshape(-1, 6)
+        # the rotation from qpos: the configuration this mj_step will use (xmat is one step old)
+        _wrench_into(data.qpos, self.drone_qpos, self.drone_bodies, np.ascontiguousarray(f, dtype=float), self.wrench,
+                     data.xfrc_applied)
 
 
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) of unit quaternions q (N, 4) = (w, x, y, z)."""
-    w, x, y, z = q.T
-    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
-    r = np.empty((len(q), 9))
-    r[:, 0], r[:, 1], r[:, 2] = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
-    r[:, 3], r[:, 4], r[:, 5] = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
-    r[:, 6], r[:, 7], r[:, 8] = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
-    return r.reshape(-1, 3, 3)
+@njit(cache=True)
+def _wrench_into(qpos, qadr, bodies, f, wrench, xfrc):
+    """xfrc[bodies[i]] = (R_i F_i, R_i T_i) with (F_i, T_i) = W f_i the body-frame wrench (6, 4)
+    of drone i's ctrl f_i and R_i the rotation of its unit quaternion qpos[qadr[i] + 3:7] =
+    (w, x, y, z). Compiled: numpy's version cost 40 us a step at 70 drones, in calls."""
+    wb = np.empty(6)
+    r = np.empty((3, 3))
+    for i in range(f.shape[0]):
+        a = qadr[i] + 3
+        w, x, y, z = qpos[a], qpos[a + 1], qpos[a + 2], qpos[a + 3]
+        xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+        r[0, 0], r[0, 1], r[0, 2] = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
+        r[1, 0], r[1, 1], r[1, 2] = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
+        r[2, 0], r[2, 1], r[2, 2] = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
+        for k in range(6):
+            acc = 0.0
+            for j in range(4):
+                acc += wrench[k, j] * f[i, j]
+            wb[k] = acc
+        b = bodies[i]
+        for part in range(2):
+            for row in range(3):
+                xfrc[b, 3 * part + row] = r[row, 0] * wb[3 * part] + r[row, 1] * wb[3 * part + 1] + \
+                    r[row, 2] * wb[3 * part + 2]
 
 
 def _materials(spec: mujoco.MjSpec) -> None:
@@ -136,12 +118,15 @@ def _materials(spec: mujoco.MjSpec) -> None:
 
 
 def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np.ndarray,
-                timestep: float = 0.002, thrust_mode: str = "auto") -> Scene:
+                timestep: float = 0.002, thrust_mode: str = "auto", visual: bool = True) -> Scene:
     """Corridor + N drones (at ``positions`` (N, 3), level) compiled into a model.
 
     ``timestep``: s, the scenario's physics_dt. ``thrust_mode``: "actuators", "wrench", or
     "auto" (wrench above ``WRENCH_ABOVE`` drones). The drone file's air (density, viscosity,
     wind) is carried into the world; its other options give way to the world's (``Scene.notes``).
+    ``visual=False`` (runs nobody renders) leaves out what only shows: the drones' geoms that
+    can collide with nothing, carry no mass and no fluid shape (see :func:`_without_visuals`),
+    and the openings' frames. The flight is the same; a 70-drone ``mj_step`` is 30 % cheaper.
     """
     drone = load_drone(drone_path)
     positions = np.asarray(positions, dtype=float)
@@ -179,7 +164,7 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
                         pos=[cx, 0, corridor.height + 0.05], material="side")
             wall_names["corridor:ceiling"] = "ceiling"
         for wall in corridor.walls:
-            for nm in _add_wall(wb, corridor, wall):
+            for nm in _add_wall(spec, corridor, wall, frames=visual):
                 wall_names[nm] = wall.name
     else:
         wb.add_geom(name="corridor:floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, FLOOR_GRID], material="floor")
@@ -188,6 +173,8 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
     centroid.add_camera(name="side", pos=[0, -24, 1], xyaxes=[1, 0, 0, 0, 0.05, 1], fovy=50)
     centroid.add_camera(name="top", pos=[0, 0, 30], xyaxes=[1, 0, 0, 0, 1, 0], fovy=55)
     child = mujoco.MjSpec.from_file(str(drone_path))
+    if not visual:
+        _without_visuals(child)
     notes = _adopt_options(spec, child, Path(drone_path).name)
     for key in list(child.keys):  # a single drone's keyframes do not fit the swarm model
         child.delete(key)
@@ -219,7 +206,30 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
                  drone_qvel=np.array([model.jnt_dofadr[j] for j in free]), actuators=acts,
                  wall_of_geom=wall_of_geom, geom_drone=geom_drone,
                  centroid_mocap=int(model.body_mocapid[model.body("centroid").id]),
-                 thrust_mode=thrust_mode, wrench=drone.body_wrench, notes=notes)
+                 thrust_mode=thrust_mode, wrench=np.ascontiguousarray(drone.body_wrench, dtype=float), notes=notes)
+
+
+def _without_visuals(child: mujoco.MjSpec) -> None:
+    """Delete the drone's visual-only geoms (contype = conaffinity = 0, no fluid ellipsoid) if
+    the bodies' masses and inertias stay exactly what they were; else keep every geom (a file
+    whose visual geoms carry mass would otherwise fly differently)."""
+    def inertia(sp: mujoco.MjSpec):
+        m = sp.compile()
+        return [getattr(m, f).copy() for f in ("body_mass", "body_inertia", "body_ipos", "body_iquat")]
+    gone = [g for g in child.geoms if g.contype == 0 and g.conaffinity == 0 and g.fluid_ellipsoid == 0]
+    if not gone:
+        return
+    trial = child.copy()
+    before = inertia(trial)
+    for g in [g for g in trial.geoms if g.contype == 0 and g.conaffinity == 0 and g.fluid_ellipsoid == 0]:
+        trial.delete(g)
+    try:
+        after = inertia(trial)
+    except ValueError:  # without them a body has no mass left to compile
+        return
+    if all(np.array_equal(a, b) for a, b in zip(before, after)):
+        for g in gone:
+            child.delete(g)
 
 
 def _body_drone(model: mujoco.MjModel, bodies: np.ndarray) -> np.ndarray:
@@ -276,55 +286,27 @@ def _option_text(field: str, value) -> str:
     return " ".join(f"{v:g}" for v in np.atleast_1d(value))
 
 
-def _add_wall(wb, corridor: Corridor, wall: Wall) -> list[str]:
-    """Add a passage wall (strips around its openings) and the openings' frames; return geom names."""
+def _add_wall(spec: mujoco.MjSpec, corridor: Corridor, wall: Wall, frames: bool = True) -> list[str]:
+    """Add a passage wall (its convex pieces: boxes, and prisms beside rotated edges) and the
+    openings' frames; return the wall's geom names."""
+    wb = spec.worldbody
     names = []
     half_t = wall.thickness / 2
-    y_lo, y_hi = -corridor.width / 2, corridor.width / 2
-    ops = wall.openings
-    z_rows = []  # (z0, z1, [solid y-intervals])
-    if not ops:
-        z_rows.append((0.0, corridor.height, [(y_lo, y_hi)]))
-    else:
-        polys = [opening_polygon(op) for op in ops]
-        zmin = max(0.0, min(p[:, 1].min() for p in polys))
-        zmax = min(corridor.height, max(p[:, 1].max() for p in polys))
-        if zmin > 0:
-            z_rows.append((0.0, zmin, [(y_lo, y_hi)]))
-        aligned = all(abs(op.angle_deg) < 1e-9 for op in ops)
-        edges = sorted({zmin, zmax} | ({e for op in ops for e in (op.z - op.height / 2, op.z + op.height / 2)}
-                                       if aligned else set(np.arange(zmin, zmax, STRIP).tolist())))
-        edges = [e for e in edges if zmin <= e <= zmax]
-        for z0, z1 in zip(edges, edges[1:]):
-            if z1 - z0 < 1e-6:
-                continue
-            holes = sorted(iv for iv in (_interval_at(op, z0 + 1e-9, z1 - 1e-9) for op in ops) if iv)
-            solid, y = [], y_lo
-            for a, b in holes:
-                if a > y:
-                    solid.append((y, a))
-                y = max(y, b)
-            if y < y_hi:
-                solid.append((y, y_hi))
-            z_rows.append((z0, z1, solid))
-        if zmax < corridor.height:
-            z_rows.append((zmax, corridor.height, [(y_lo, y_hi)]))
-    k = 0
-    for z0, z1, solid in z_rows:
-        for a, b in solid:
-            if b - a < 1e-6:
-                continue
-            nm = f"wall:{wall.name}:{k}"
-            wb.add_geom(name=nm, type=mujoco.mjtGeom.mjGEOM_BOX, size=[half_t, (b - a) / 2, (z1 - z0) / 2],
-                        pos=[wall.x, (a + b) / 2, (z0 + z1) / 2], material="wall")
-            names.append(nm)
-            k += 1
-    for op in ops:  # visual frame on the exact opening outline
+    for k, p in enumerate(wall_pieces(wall, -corridor.width / 2, corridor.width / 2, corridor.height)):
+        nm = f"wall:{wall.name}:{k}"
+        if p.flat:
+            wb.add_geom(name=nm, type=mujoco.mjtGeom.mjGEOM_BOX, size=[half_t, (p.y1 - p.y0) / 2, (p.t0 - p.b0) / 2],
+                        pos=[wall.x, (p.y0 + p.y1) / 2, (p.b0 + p.t0) / 2], material="wall")
+        else:
+            yz = p.corners()
+            spec.add_mesh(name=nm, uservert=np.vstack([np.column_stack([np.full(len(yz), x), yz])
+                                                       for x in (-half_t, half_t)]).ravel().tolist())
+            wb.add_geom(name=nm, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=nm, pos=[wall.x, 0, 0], material="wall")
+        names.append(nm)
+    for op in wall.openings if frames else ():  # visual frame on the exact opening outline
         poly = opening_polygon(op)
         for j in range(4):
             (ya, za), (yb, zb) = poly[j], poly[(j + 1) % 4]
             wb.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[wall.x - half_t - 0.01, ya, za, wall.x - half_t - 0.01, yb, zb],
                         size=[0.03, 0, 0], material="frame", contype=0, conaffinity=0, group=1)
     return names
-
-

@@ -15,7 +15,7 @@ from swarm.planning.formation import displacement_weights, follower_matrix
 from swarm.planning.maneuver import Keyframe, Schedule, rotation_from_rpy, smoothstep
 from swarm.scenario import Corridor, Opening, Wall
 from swarm.world.passages import clearance_in_opening
-from swarm.world.scene import opening_polygon
+from swarm.world.walls import opening_polygon
 from conftest import PAPER_NB, PAPER_R
 
 coords = st.floats(-10, 10, allow_nan=False)
@@ -156,37 +156,81 @@ def test_a_point_above_the_opening_is_outside():
     assert clearance_in_opening(wall, np.array([0.0, 1.5]), 0.3)[1] == "slit"
 
 
-@pytest.mark.parametrize("ang", [30.0, -45.0, 12.0])
-def test_physical_hole_is_never_larger_than_the_declared_one(ang):
-    """The compiled wall's boxes cover every point of the wall plane outside the declared
-    (rotated) opening, and leave open every point inside it farther than one strip's reach."""
+WALLS = {
+    "slot 30 deg": (Opening("slot", y=0.5, z=4.0, width=8.0, height=1.2, angle_deg=30.0),),
+    "slot -45 deg": (Opening("slot", y=0.5, z=4.0, width=8.0, height=1.2, angle_deg=-45.0),),
+    "slot 12 deg": (Opening("slot", y=0.5, z=4.0, width=8.0, height=1.2, angle_deg=12.0),),
+    "two holes": (Opening("a", y=-4.0, z=4.0, width=5.0, height=1.2, angle_deg=-45.0),
+                  Opening("b", y=3.0, z=5.0, width=4.0, height=2.0, angle_deg=12.0)),
+    "overlapping holes": (Opening("a", y=0.0, z=4.0, width=6.0, height=1.5, angle_deg=20.0),
+                          Opening("b", y=1.0, z=4.5, width=4.0, height=2.0, angle_deg=-35.0)),
+    "past the edges": (Opening("edge", y=9.0, z=0.5, width=6.0, height=3.0, angle_deg=40.0),
+                       Opening("top", y=-5.0, z=10.5, width=3.0, height=3.0, angle_deg=0.0)),
+}
+
+
+@pytest.mark.parametrize("name", list(WALLS))
+def test_physical_hole_is_the_declared_one(name):
+    """MuJoCo's own ray casts through the compiled wall (boxes and prisms) hit it at every point
+    of the wall plane outside the declared openings and pass at every point inside them, for
+    rotated, several, overlapping and clipped openings (point-in-polygon by matplotlib). MuJoCo
+    keeps mesh vertices in single precision: a prism's edge is exact to about a micron."""
     import mujoco
-    from swarm.world.scene import STRIP, build_scene
-    op = Opening("slot", y=0.5, z=4.0, width=8.0, height=1.2, angle_deg=ang)
-    corridor = Corridor(width=20.0, height=11.0, x_min=-5.0, x_max=5.0, ceiling=False,
-                        walls=(Wall("w", x=0.0, thickness=0.3, openings=(op,)),))
     from swarm.scenario import ASSETS
-    scene = build_scene(corridor, ASSETS / "quadrotor.xml", np.array([[-3.0, 0.0, 2.0]]), 0.002)
+    from swarm.world.scene import build_scene
+    ops = WALLS[name]
+    corridor = Corridor(width=20.0, height=11.0, x_min=-5.0, x_max=5.0, ceiling=False,
+                        walls=(Wall("w", x=0.0, thickness=0.3, openings=ops),))
+    scene = build_scene(corridor, ASSETS / "quadrotor.xml", np.array([[-4.0, 0.0, 20.0]]), 0.002)
     m = scene.model
-    boxes = [g for g in range(m.ngeom) if m.geom(g).name.startswith("wall:w:")]
-    assert boxes
-    pos, size = m.geom_pos[boxes][:, 1:], m.geom_size[boxes][:, 1:]
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
     rng = np.random.default_rng(0)
-    pts = np.column_stack([rng.uniform(-10, 10, 15000), rng.uniform(0, 11, 15000)])
-    covered = np.any(np.all(np.abs(pts[:, None, :] - pos[None]) <= size[None] + 1e-9, axis=-1), axis=1)
-    poly = MplPath(opening_polygon(op))
-    inside = poly.contains_points(pts)
-    assert covered[~inside].all(), "a point outside the declared opening is open"
-    # inside, a strip reaches in by less than its height: a covered point inside the opening lies in
-    # a band whose end section excludes it, so the boundary is within one band height above or below
-    reach = STRIP + 1e-6
-    deep = inside & np.array([min(_point_segment(p, *e) for e in _edges(opening_polygon(op))) > reach for p in pts])
-    assert not covered[deep].any(), "the wall reaches into the opening farther than a strip allows"
-    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "wall:w:0") >= 0
+    pts = np.column_stack([rng.uniform(-9.999, 9.999, 6000), rng.uniform(0.001, 10.999, 6000)])
+    inside = np.zeros(len(pts), bool)
+    for op in ops:
+        inside |= MplPath(opening_polygon(op)).contains_points(pts)
+    group0, gid = np.array([1, 0, 0, 0, 0, 0], np.uint8), np.zeros(1, np.int32)  # the collision geoms
+    hit = np.zeros(len(pts), bool)
+    for k, (y, z) in enumerate(pts):
+        dist = mujoco.mj_ray(m, d, np.array([-1.0, y, z]), np.array([1.0, 0.0, 0.0]), group0, 1, -1, gid)
+        hit[k] = dist >= 0 and m.geom(int(gid[0])).name.startswith("wall:w:")
+        if hit[k]:
+            assert abs(dist - (1.0 - 0.15)) < 1e-6  # on the wall's face (prism vertices are float32 in MuJoCo)
+    assert inside.any() and (~inside).any()
+    assert hit[~inside].all(), f"{(~inside & ~hit).sum()} points outside the openings are open"
+    assert not hit[inside].any(), f"{(inside & hit).sum()} points inside the openings are blocked"
 
 
 def _edges(poly):
     return [(poly[k], poly[(k + 1) % 4]) for k in range(4)]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(-9, 9), st.floats(0, 11), st.floats(0.3, 8), st.floats(0.3, 5),
+                          st.floats(-80, 80)), min_size=0, max_size=3))
+def test_wall_pieces_cover_exactly_the_wall_less_its_openings(raw):
+    """Any openings (rotated, overlapping, past the edges): the pieces are convex, do not overlap,
+    and cover the wall plane's points outside every opening and none inside one."""
+    from swarm.world.walls import wall_pieces
+    ops = tuple(Opening(f"o{k}", y=y, z=z, width=w, height=h, angle_deg=a) for k, (y, z, w, h, a) in enumerate(raw))
+    pieces = wall_pieces(Wall("w", x=0.0, thickness=0.3, openings=ops), -10.0, 10.0, 11.0)
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(-10, 10, 3000), rng.uniform(0, 11, 3000)])
+    inside = np.zeros(len(pts), bool)
+    for op in ops:
+        inside |= MplPath(opening_polygon(op)).contains_points(pts)
+    count = np.zeros(len(pts), int)
+    for p in pieces:
+        c = p.corners()
+        e = np.roll(c, -1, axis=0) - c
+        assert np.all(e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0] >= -1e-9)  # convex
+        count += MplPath(c).contains_points(pts)
+    # a point within a micron of an edge may fall either way
+    near = np.array([min([_point_segment(q, a, b) for op in ops for a, b in _edges(opening_polygon(op))] or [1.0])
+                     for q in pts]) < 1e-6
+    assert np.all(count[~inside & ~near] == 1), "outside the openings: covered by exactly one piece"
+    assert np.all(count[inside & ~near] == 0), "inside an opening: no piece"
 
 
 # ----------------------------------------------------------------------------- relabelling

@@ -11,7 +11,7 @@ from .. import scenario as scen
 from ..io import atomic_path
 from ..world.drone import load_drone
 from ..world.passages import clearance_in_opening
-from ..world.scene import opening_polygon
+from ..world.walls import opening_polygon
 
 __all__ = ["plot_run", "switching_figure", "FIGURES"]
 

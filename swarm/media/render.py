@@ -277,22 +277,28 @@ class _Painter:
     def _cameras(self, mujoco) -> None:
         """The views' director, the walls' boxes and geoms (drawn see-through or left out of the
         segmentation pass) and one free mjvCamera per view."""
-        from ..world.scene import opening_polygon  # the world imports MuJoCo: in the worker only
+        from ..world.walls import opening_polygon
         model, scene, job, corridor = self.model, self.sim.scene, self.job, self.sim.sc.corridor
         names = [w.name for w in corridor.walls] if corridor is not None else []
         geoms = {}
         for g, name in scene.wall_of_geom.items():
             geoms.setdefault(name, []).append(g)
         boxes = []
+        walls = {w.name: w for w in corridor.walls} if corridor is not None else {}
         for name, gs in geoms.items():
-            lo = (model.geom_pos[gs] - model.geom_size[gs]).min(axis=0)
-            hi = (model.geom_pos[gs] + model.geom_size[gs]).max(axis=0)
+            if name in walls:  # a passage wall spans the corridor (its pieces may be prisms)
+                w = walls[name]
+                lo = np.array([w.x - w.thickness / 2, -corridor.width / 2, 0.0])
+                hi = np.array([w.x + w.thickness / 2, corridor.width / 2, corridor.height])
+            else:              # the corridor's sides and ceiling: boxes
+                lo = (model.geom_pos[gs] - model.geom_size[gs]).min(axis=0)
+                hi = (model.geom_pos[gs] + model.geom_size[gs]).max(axis=0)
             boxes.append(Box(name, lo, hi, int(np.argmin(hi - lo))))
         self.walls = [b for b in boxes if b.name in names]  # passage walls: see-through when in the way
         self.wall_geoms = [np.array(geoms[b.name]) for b in self.walls]
         self.clear_geoms = np.array([g for b in boxes if b.name not in names for g in geoms[b.name]], dtype=int)
-        # a see-through wall: its boxes hidden, one pane over the whole wall (a wall of 5 cm strips
-        # drawn translucent stacks a face per strip into a white sheet)
+        # a see-through wall: its pieces hidden, one pane over the whole wall (pieces drawn
+        # translucent would stack a face wherever they meet)
         rgba = [model.mat_rgba[model.geom_matid[g[0]]] if model.geom_matid[g[0]] >= 0 else model.geom_rgba[g[0]]
                 for g in self.wall_geoms]
         self.pane = [np.array([*c[:3], self.PANE_ALPHA], np.float32) for c in rgba]

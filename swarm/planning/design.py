@@ -14,7 +14,7 @@ bend the blends off these lines and lose both properties.)
 
 **Fit** (one shape per wall, or per group of walls too close to reshape between):
 1. LP (scipy): the largest clearance t* at which one point lies in every opening of the group
-   shrunk by the drone's radius + margin (+ the wall's edge tolerance for rotated openings);
+   shrunk by the drone's radius + margin;
    the goal is t = min(t*, d_min), capped at the inter-drone distance d_min (two bounding radii
    plus the margin, :meth:`DroneLimits.min_distance`).
 2. QP (cvxpy): every agent (y, z) inside the openings shrunk by radius + margin + t, as close to
@@ -85,7 +85,6 @@ class DroneLimits:
     radius: float               # m, collision radius (horizontal half-extent): clearance to the walls
     max_thrust_accel: float     # m/s^2, largest collective thrust / mass
     max_tilt_deg: float         # deg, the tracker's tilt limit
-    edge_tolerance: float = 0.0  # m, how far a wall may reach into a rotated opening (its strips)
     headroom: float = 0.5        # share kept for attitude control (see above)
     bounding_radius: float = 0.0  # m, sphere holding the collision geoms (drone to drone); 0: radius
 
@@ -181,8 +180,7 @@ class _Opening:
 def _shrunk_openings(wall, wi: int, limits: DroneLimits, margin: float) -> list[_Opening]:
     out = []
     for oi, op in enumerate(wall.openings):
-        rotated = abs(op.angle_deg) > 1e-9
-        s = limits.radius + margin + (limits.edge_tolerance if rotated else 0.0)
+        s = limits.radius + margin
         a = np.radians(op.angle_deg)
         out.append(_Opening(wi, oi, op.name, op.y, op.z, op.width / 2 - s, op.height / 2 - s, float(np.cos(a)),
                             float(np.sin(a)), op))
@@ -636,9 +634,7 @@ def _walls(corridor, limits: DroneLimits, margin: float):
             raise DesignError(f"world.corridor.wall[{wi}].opening[{o.index}]",
                               f"opening {o.name!r} ({o.raw.width:g} m x {o.raw.height:g} m) is too small for one "
                               f"drone: it needs at least {need:.2f} m each way (the drone's collision diameter "
-                              f"{2 * limits.radius:.2f} m plus twice the margin {margin:g} m"
-                              + (f", plus the rotated edge's {limits.edge_tolerance:g} m" if need > 2 * (limits.radius + margin) + 1e-9 else "")
-                              + ")")
+                              f"{2 * limits.radius:.2f} m plus twice the margin {margin:g} m)")
         ops.append(usable)
     return walls, ops
 

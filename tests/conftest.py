@@ -1,5 +1,12 @@
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# The suite is deterministic: hypothesis draws the same examples on every run (a flaky CI helps
+# nobody). `pytest --hypothesis-profile=explore` draws fresh ones, and more of them, to hunt.
+settings.register_profile("ci", derandomize=True, database=None)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile("ci")
 
 # Sec. V of the paper (agent k here is agent k+1 there)
 PAPER_R = np.array([[6, 0, 0], [0, 0, 6], [0, 6, 0], [0, -6, 0], [-6, 0, 6], [-6, 6, 0], [-6, -6, 0]], float)

@@ -3,6 +3,7 @@
 from fractions import Fraction
 
 import numpy as np
+import scipy.linalg as sl
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 from numpy.testing import assert_allclose
@@ -139,8 +140,14 @@ def test_rigid_motion_and_scale_of_the_nominal_leave_omega_f_unchanged(f, angle,
     rot = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]]) @ np.array([[1, 0, 0], [0, c, s_], [0, -s_, c]])
     moved = follower_matrix(scale * r @ rot.T + [3.0, -2.0, 7.0], nb, [0, 1, 2, 3])
     # rows are unit weight vectors with a positive sum; a row whose weights sum to zero has its
-    # sign by convention only, so compare each row up to its sign
+    # sign by convention only, so compare each row up to its sign. A follower whose weights all
+    # sum to zero in a null space of dimension > 1 (its neighbours colinear, it off their line:
+    # the generator can make that) has no rule-given row: skip it
     for a_row, b_row, i in zip(moved.omega_f, fm.omega_f, fm.followers):
+        js = list(nb[i])
+        basis = sl.null_space((r[i][:, None] - r[js].T))
+        if basis.shape[1] > 1 and np.linalg.norm(basis.T @ np.ones(len(js))) < 1e-6:
+            continue
         sign = 1.0 if np.dot(a_row, b_row) >= 0 else -1.0
         assert_allclose(sign * a_row, b_row, atol=1e-7)
         assert sign > 0 or abs(b_row[i]) < 1e-6  # b_row[i] = sum of the weights

@@ -73,15 +73,20 @@ def _render_api(out: Path, name: str, **options):
 
 
 def _wall_boxes(name: str) -> list[tuple[np.ndarray, np.ndarray, str]]:
-    """(lo, hi, name) of every box geom of the scenario's world: passage walls, side walls, ceiling."""
+    """(lo, hi, name) of the scenario's walls: each passage wall's whole slab (its pieces may be
+    prisms), and the box geoms of the side walls and ceiling."""
     import mujoco
     from swarm import scenario
     from swarm.world.loop import start_positions
     from swarm.world.scene import build_scene
     sc = scenario.load(name)
-    m = build_scene(sc.corridor, sc.drone, start_positions(sc)).model
-    return [(m.geom_pos[g] - m.geom_size[g], m.geom_pos[g] + m.geom_size[g], m.geom(g).name)
-            for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
+    c = sc.corridor
+    m = build_scene(c, sc.drone, start_positions(sc)).model
+    slabs = [(np.array([w.x - w.thickness / 2, -c.width / 2, 0.0]), np.array([w.x + w.thickness / 2, c.width / 2, c.height]),
+              w.name) for w in c.walls]
+    return slabs + [(m.geom_pos[g] - m.geom_size[g], m.geom_pos[g] + m.geom_size[g], m.geom(g).name)
+                    for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+                    and m.geom(g).name.startswith("corridor:")]
 
 
 @pytest.mark.render

@@ -692,7 +692,14 @@ class _FusedRK4:
         if self._last is None:
             return np.zeros((self.pl.n, 3))
         s, j = self._last
-        return (self.Us @ s + self.Ur @ self.r1[j] + self.Ug @ self.last_sigma().ravel()).reshape(self.pl.n, 3)
+        sigma = self._sigma if self.implicit else self._z[self.N:self.N + self.S]
+        return _input(self.Us, s, self.Ur, self.r1[j], self.Ug, sigma).reshape(self.pl.n, 3)
+
+
+@njit(cache=True)
+def _input(Us, s, Ur, r1, Ug, sigma):
+    """u = Us s + Ur rho_1 + Ug sigma: the first stage's input (one compiled call, numpy's sums)."""
+    return np.dot(Us, s) + np.dot(Ur, r1) + np.dot(Ug, sigma)
 
 
 @njit(cache=True)

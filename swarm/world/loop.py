@@ -44,6 +44,7 @@ import mujoco
 import numpy as np
 from numba import njit
 from scipy.linalg import expm
+from scipy.spatial.distance import pdist
 
 from .. import build
 from ..planning.maneuver import smoothstep
@@ -328,7 +329,6 @@ class _Log:
         self.sim, self.walls = sim, walls
         st = sim.state
         self._pos, self._quat, self._vel = st.qp[:, :3].copy(), st.qp[:, 3:].copy(), st.qv[:, :3].copy()
-        self._apart = np.eye(sim.n) * 1e9  # a drone's distance to itself never counts
         self._wall_x = np.array([w.x for w in walls], dtype=float)[:, None]
         self._reach = np.array([w.thickness / 2 + sim.drone.radius for w in walls], dtype=float)[:, None]
         self.rows = {k: [] for k in self.KEYS}
@@ -353,8 +353,8 @@ class _Log:
             self.cnt += n
             self.err_max = max(self.err_max, float(e.max()))
             np.maximum(self.err_drone, e, out=self.err_drone)
-        dd = np.linalg.norm(pos[:, None] - pos[None], axis=-1) + self._apart
-        self.min_inter = min(self.min_inter, float(dd.min()))
+        if n > 1:  # pdist: every pair once, compiled (the (n, n, 3) difference cost 0.1 ms at 70 drones)
+            self.min_inter = min(self.min_inter, float(pdist(pos).min()))
         if len(self.walls):
             near = np.abs(x[None, :] - self._wall_x) < self._reach  # (W, N): drones within a wall's reach
             if near.any():

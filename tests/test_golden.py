@@ -227,8 +227,11 @@ def test_wall_pieces_cover_exactly_the_wall_less_its_openings(raw):
         assert np.all(e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0] >= -1e-9)  # convex
         count += MplPath(c).contains_points(pts)
     # a point within a micron of an edge may fall either way
-    near = np.array([min([_point_segment(q, a, b) for op in ops for a, b in _edges(opening_polygon(op))] or [1.0])
-                     for q in pts]) < 1e-6
+    near = np.zeros(len(pts), bool)
+    for op in ops:
+        for a, b in _edges(opening_polygon(op)):
+            t = np.clip((pts - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+            near |= np.linalg.norm(pts - (a + t[:, None] * (b - a)), axis=1) < 1e-6
     assert np.all(count[~inside & ~near] == 1), "outside the openings: covered by exactly one piece"
     assert np.all(count[inside & ~near] == 0), "inside an opening: no piece"
 

@@ -71,7 +71,6 @@ def make_loop(law: str, n: int, nl: int, c1: float, c2: float, Ct, Lt, Kt, Kbt, 
                 c(edges[:, 0], dtype=np.int64), c(edges[:, 1], dtype=np.int64), c(edge_w, dtype=float), e_ptr)
 
 
-@njit(cache=True)
 def _views(P, s):
     m3 = P.Ct.shape[0]
     n3 = P.n * m3
@@ -81,7 +80,6 @@ def _views(P, s):
     return X, eta, rel
 
 
-@njit(cache=True)
 def _couple(P, Z):
     """W Z (nf, cols) for agent rows Z (n, cols), W in CSR form (row order)."""
     nf = P.n - P.nl
@@ -95,7 +93,6 @@ def _couple(P, Z):
     return out
 
 
-@njit(cache=True)
 def _sliding(P, X, eta, rel, comm0):
     """v (nf, 3), the argument of sgn; ``comm0`` (nf, 3m) or (0, 3m): corrections of what the
     followers received."""
@@ -113,14 +110,12 @@ def _sliding(P, X, eta, rel, comm0):
     return np.dot(z, P.Kt)
 
 
-@njit(cache=True)
 def sliding_into(P, s, comm0, v):
     """The followers' sliding variables v (nf, 3) of the flat state s."""
     X, eta, rel = _views(P, s)
     v[:] = _sliding(P, X, eta, rel, comm0)
 
 
-@njit(cache=True)
 def _chain(Z, u, out):
     """out = Z A^T + u B^T for the integrator chain: rows of (m, 3) blocks shifted up one block,
     u in the last block."""
@@ -129,7 +124,6 @@ def _chain(Z, u, out):
     out[:, m3 - 3:] = u
 
 
-@njit(cache=True)
 def rhs_into(P, s, rho, noise, sigma, mode, phi, comm0, comm1, ds, u, v):
     """ds = s' of the closed loop, with u (n, 3) and v (nf, 3) of this state.
 
@@ -170,7 +164,6 @@ def rhs_into(P, s, rho, noise, sigma, mode, phi, comm0, comm1, ds, u, v):
     # (under rea and followerr the followers' own observers are unused; leaders keep theirs)
 
 
-@njit(cache=True)
 def rk4_into(P, s, rho, noise, sigma, mode, phi, comm0, comm1, h, out, u, v):
     """One classical RK4 step of :func:`rhs_into` from s into ``out``; u and v of the first
     stage. ``rho`` (3, nl, 3): the exogenous input at t, t + h/2, t + h."""
@@ -184,7 +177,6 @@ def rk4_into(P, s, rho, noise, sigma, mode, phi, comm0, comm1, h, out, u, v):
     out[:] = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-@njit(cache=True)
 def implicit_step_into(P, s, rho, noise, zero, c0, c1, h, g_ptr, g_idx, g_val, diag, l_ptr, l_idx, l_val, tol,
                         max_sweeps, sigma, a, out, u):
     """One step of the implicit switching (``swarm.planning.planner``'s module docstring): out =
@@ -210,7 +202,6 @@ def implicit_step_into(P, s, rho, noise, zero, c0, c1, h, g_ptr, g_idx, g_val, d
     return sweeps
 
 
-@njit(cache=True)
 def relay_gauss_seidel(indptr, indices, data, diag, a, sigma, tol, max_sweeps):
     """Projected Gauss-Seidel for sigma in Sgn(a + Gam sigma), Gam in CSR form (its diagonal, < 0,
     also as ``diag``), in place from the warm start ``sigma``.
@@ -236,3 +227,16 @@ def relay_gauss_seidel(indptr, indices, data, diag, a, sigma, tol, max_sweeps):
         if change <= tol:
             return sweep + 1
     return -1
+
+
+# Compiled here, not by decorators: mutation testing (mutmut) leaves decorated functions alone,
+# and runs these as Python under NUMBA_DISABLE_JIT=1 (docs/mutation.md).
+_views = njit(cache=True)(_views)
+_couple = njit(cache=True)(_couple)
+_sliding = njit(cache=True)(_sliding)
+sliding_into = njit(cache=True)(sliding_into)
+_chain = njit(cache=True)(_chain)
+rhs_into = njit(cache=True)(rhs_into)
+rk4_into = njit(cache=True)(rk4_into)
+implicit_step_into = njit(cache=True)(implicit_step_into)
+relay_gauss_seidel = njit(cache=True)(relay_gauss_seidel)

@@ -696,13 +696,11 @@ class _FusedRK4:
         return _input(self.Us, s, self.Ur, self.r1[j], self.Ug, sigma).reshape(self.pl.n, 3)
 
 
-@njit(cache=True)
 def _input(Us, s, Ur, r1, Ug, sigma):
     """u = Us s + Ur rho_1 + Ug sigma: the first stage's input (one compiled call, numpy's sums)."""
     return np.dot(Us, s) + np.dot(Ur, r1) + np.dot(Ug, sigma)
 
 
-@njit(cache=True)
 def _implicit_step(s, Phi, Gk, Ks, Ginv, Lam, sigma, y, a, out):
     """One fused RK4 step with the implicit switching (see _FusedRK4): y = Phi s + G_k,
     a = Ks y, sigma = -Gam^-1 a. If that sigma is inside the box (sliding) the step is finished,
@@ -717,13 +715,11 @@ def _implicit_step(s, Phi, Gk, Ks, Ginv, Lam, sigma, y, a, out):
     return True
 
 
-@njit(cache=True)
 def _sgn_into(x, phi, out):
     for k in range(x.size):
         out[k] = min(max(x[k] / phi, -1.0), 1.0) if phi > 0 else np.sign(x[k])
 
 
-@njit(cache=True)
 def _fused_step(s, Tb, x2, x3, x4, C21, C31, C32, C41, C42, C43, Big, Gk, phi, z, out):
     """One fused stage-wise RK4 step (see _FusedRK4); z holds [s; sigma_1..4] on return."""
     n = s.size
@@ -739,3 +735,11 @@ def _fused_step(s, Tb, x2, x3, x4, C21, C31, C32, C41, C42, C43, Big, Gk, phi, z
     _sgn_into(b[2 * S:3 * S] + x3 + np.dot(C31, s1) + np.dot(C32, s2), phi, s3)
     _sgn_into(b[3 * S:] + x4 + np.dot(C41, s1) + np.dot(C42, s2) + np.dot(C43, s3), phi, s4)
     out[:] = np.dot(Big, z) + Gk
+
+
+# Compiled here, not by decorators: mutation testing (mutmut) leaves decorated functions alone,
+# and runs these as Python under NUMBA_DISABLE_JIT=1 (docs/mutation.md).
+_input = njit(cache=True)(_input)
+_implicit_step = njit(cache=True)(_implicit_step)
+_sgn_into = njit(cache=True)(_sgn_into)
+_fused_step = njit(cache=True)(_fused_step)

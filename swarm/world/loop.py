@@ -295,7 +295,6 @@ class SwarmSim:
                         self.contacts.append((self.t, int(d_), wall, self.model.geom(int(g)).name))
 
 
-@njit(cache=True)
 def _crossed(qpos, qpx, prev_x, wall_x, hit, saturated, sat_steps) -> bool:
     """Wall-plane crossings of this step: hit[w, i] = prev_x[i] < wall_x[w] <= x_i; prev_x = x.
     Also counts the drones whose tracker saturated (``sat_steps += saturated``)."""
@@ -547,3 +546,8 @@ def fly_single(drone_path, kind: str, speed: float, duration: float, physics_dt:
     if wind is not None:
         log["drag"] = logs["drag"]
     return metrics, log
+
+
+# Compiled here, not by decorators: mutation testing (mutmut) leaves decorated functions alone,
+# and runs these as Python under NUMBA_DISABLE_JIT=1 (docs/mutation.md).
+_crossed = njit(cache=True)(_crossed)

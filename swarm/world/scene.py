@@ -78,7 +78,6 @@ class Scene:
                      data.xfrc_applied)
 
 
-@njit(cache=True)
 def _wrench_into(qpos, qadr, bodies, f, wrench, xfrc):
     """xfrc[bodies[i]] = (R_i F_i, R_i T_i) with (F_i, T_i) = W f_i the body-frame wrench (6, 4)
     of drone i's ctrl f_i and R_i the rotation of its unit quaternion qpos[qadr[i] + 3:7] =
@@ -310,3 +309,8 @@ def _add_wall(spec: mujoco.MjSpec, corridor: Corridor, wall: Wall, frames: bool 
             wb.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[wall.x - half_t - 0.01, ya, za, wall.x - half_t - 0.01, yb, zb],
                         size=[0.03, 0, 0], material="frame", contype=0, conaffinity=0, group=1)
     return names
+
+
+# Compiled here, not by decorators: mutation testing (mutmut) leaves decorated functions alone,
+# and runs these as Python under NUMBA_DISABLE_JIT=1 (docs/mutation.md).
+_wrench_into = njit(cache=True)(_wrench_into)

@@ -111,7 +111,6 @@ class Tracker:
         return self._f
 
 
-@njit(cache=True)
 def track_from_data(qpos, qvel, xmat, ctrl, ref, yaw, idx, prm, out, saturated, write):
     """Gather the drones' states from MjData's arrays, run the cascade (``_track``), write ``ctrl``.
 
@@ -138,7 +137,6 @@ def track_from_data(qpos, qvel, xmat, ctrl, ref, yaw, idx, prm, out, saturated, 
                 ctrl[idx[i, 10 + a]] = out[i, a]
 
 
-@njit(cache=True)
 def _max_scale(base, delta, lo, hi):
     """Largest s in [0, 1] with lo <= base + s delta <= hi for every actuator."""
     s = 1.0
@@ -153,7 +151,6 @@ def _max_scale(base, delta, lo, hi):
     return max(s, 0.0)
 
 
-@njit(cache=True)
 def _track(pos, vel, rot, omega, rpos, rvel, racc, rjerk, yaw, mass, inertia, kp, kd, kR, kw, tan_tilt, acc_max,
            ai, fmin, fmax, out, saturated):
     """The cascade for each drone (compiled: the loop over drones costs ~0.1 us a drone)."""
@@ -274,3 +271,8 @@ def test_reference(kind: str, t: np.ndarray, speed: float, start: np.ndarray):
     return pos, vel, acc, jerk
 
 
+# Compiled here, not by decorators: mutation testing (mutmut) leaves decorated functions alone,
+# and runs these as Python under NUMBA_DISABLE_JIT=1 (docs/mutation.md).
+track_from_data = njit(cache=True)(track_from_data)
+_max_scale = njit(cache=True)(_max_scale)
+_track = njit(cache=True)(_track)

@@ -75,3 +75,32 @@ def test_measured_transient_is_below_the_appendix_bound(m):
     sup = leader_transient_sup(g.beta, ag.A, g.L, ag.C, e0, eta0, duration=10.0)
     assert 0 < sup <= g.gamma_u
     assert c2_measured(4, 1.5, sup) == pytest.approx(1.5 * 4 * 1.5 * sup)
+
+
+def test_leader_transient_peaking_late_matches_the_closed_form():
+    """m = 2, errors chosen so the transient input starts at 0 (p0 = 1, v0 = -beta_0/beta_1): it
+    peaks after t = 0, so the time grid matters. By hand: e'' = beta_0 e + beta_1 e', so
+    e(t) = c1 exp(l1 t) + c2 exp(l2 t) with l1, l2 the roots of s^2 - beta_1 s - beta_0, and the
+    input is e''(t). Over a long window the sampled sup is the closed form's (to the sampling);
+    over a window that ends while the input still grows it is the value at the window's end."""
+    from swarm.planning.dynamics import leader_transient_sup
+    ag = Integrator.positions(2)
+    g = design_gains(ag, PAPER_OFF, np.linalg.solve(PAPER_OFF, PAPER_OFL), decay=1.0)
+    b0, b1 = g.beta
+    p0, v0 = 1.0, -b0 / b1
+    l1, l2 = np.roots([1.0, -b1, -b0]).astype(complex)
+    c1 = (v0 - l2 * p0) / (l1 - l2)
+    c2 = p0 - c1
+
+    def u(t):
+        return np.abs((c1 * l1 ** 2 * np.exp(l1 * t) + c2 * l2 ** 2 * np.exp(l2 * t)).real)
+
+    e0 = np.array([[p0, 0.0, 0.0, v0, 0.0, 0.0]])
+    fine = np.linspace(0.0, 10.0, 200001)
+    assert u(0.0) < 1e-12 and fine[np.argmax(u(fine))] > 0.1  # the premise: it peaks late
+    sup = leader_transient_sup(g.beta, ag.A, g.L, ag.C, e0, np.zeros_like(e0), duration=10.0)
+    assert sup == pytest.approx(u(fine).max(), rel=1e-3)
+    short = 0.25  # u still grows here: the sup over [0, 0.25] is u(0.25), the last sample
+    assert np.all(np.diff(u(np.linspace(0.0, 0.35, 100))) > 0)
+    got = leader_transient_sup(g.beta, ag.A, g.L, ag.C, e0, np.zeros_like(e0), duration=short, dt=0.0625)
+    assert got == pytest.approx(u(short), rel=1e-9)

@@ -3,6 +3,7 @@ code under test (scipy's null_space, Rotation, Slerp and Lyapunov solver, matplo
 point-in-polygon, brute-force distances, a relabelled formation)."""
 
 import numpy as np
+from numpy.testing import assert_allclose
 import pytest
 import scipy.linalg as sl
 from hypothesis import assume, given, settings
@@ -166,6 +167,7 @@ WALLS = {
                           Opening("b", y=1.0, z=4.5, width=4.0, height=2.0, angle_deg=-35.0)),
     "past the edges": (Opening("edge", y=9.0, z=0.5, width=6.0, height=3.0, angle_deg=40.0),
                        Opening("top", y=-5.0, z=10.5, width=3.0, height=3.0, angle_deg=0.0)),
+    "tilted past the top": (Opening("t", y=0.0, z=10.5, width=6.0, height=2.0, angle_deg=20.0),),
 }
 
 
@@ -204,6 +206,29 @@ def test_physical_hole_is_the_declared_one(name):
 
 def _edges(poly):
     return [(poly[k], poly[(k + 1) % 4]) for k in range(4)]
+
+
+def test_opening_corners_by_hand_and_by_scipy():
+    """A 90 deg opening's corners by hand; a 30 deg one's by scipy's Rotation about the wall's
+    normal (x), counter-clockwise in the (y, z) plane."""
+    poly = opening_polygon(Opening("o", y=1.0, z=4.0, width=4.0, height=2.0, angle_deg=90.0))
+    assert_allclose(poly, [[2, 2], [2, 6], [0, 6], [0, 2]], atol=1e-12)
+    op = Opening("o", y=-0.5, z=3.0, width=5.0, height=1.2, angle_deg=30.0)
+    local = np.array([[0, -2.5, -0.6], [0, 2.5, -0.6], [0, 2.5, 0.6], [0, -2.5, 0.6]])
+    want = Rotation.from_euler("x", 30, degrees=True).apply(local)[:, 1:] + [-0.5, 3.0]
+    assert_allclose(opening_polygon(op), want, atol=1e-12)
+
+
+def test_the_tilted_slot_is_six_pieces():
+    """The README's count: the paper's 30 deg slot wall is 2 boxes and 4 prisms (the pieces of a
+    slab continue into the next one's where they lie on the same lines)."""
+    from swarm import scenario
+    from swarm.world.walls import wall_pieces
+    sc = scenario.load("paper")
+    c = sc.corridor
+    slot = next(w for w in c.walls if w.name == "slot-wall")
+    pieces = wall_pieces(slot, -c.width / 2, c.width / 2, c.height)
+    assert len(pieces) == 6 and sum(p.flat for p in pieces) == 2
 
 
 @settings(max_examples=40, deadline=None)

@@ -54,15 +54,9 @@ class Piece:
         return abs(self.b0 - self.b1) < _EPS and abs(self.t0 - self.t1) < _EPS
 
     def corners(self) -> np.ndarray:
-        """(k, 2) distinct corners (y, z), counter-clockwise (3 for a triangle, else 4)."""
-        pts = [(self.y0, self.b0), (self.y1, self.b1), (self.y1, self.t1), (self.y0, self.t0)]
-        out = []
-        for p in pts:
-            if not out or abs(p[0] - out[-1][0]) > _EPS or abs(p[1] - out[-1][1]) > _EPS:
-                out.append(p)
-        if len(out) > 1 and abs(out[0][0] - out[-1][0]) <= _EPS and abs(out[0][1] - out[-1][1]) <= _EPS:
-            out.pop()
-        return np.array(out)
+        """(4, 2) corners (y, z), counter-clockwise; two coincide where the piece is a triangle
+        (MuJoCo's convex hull takes the repeated vertex)."""
+        return np.array([(self.y0, self.b0), (self.y1, self.b1), (self.y1, self.t1), (self.y0, self.t0)])
 
 
 def _edges(poly: np.ndarray):
@@ -110,10 +104,10 @@ def _span(poly: np.ndarray, y0: float, y1: float):
         if lo < ym < hi:
             f = lambda y: p[1] + (y - p[0]) / (q[0] - p[0]) * (q[1] - p[1])  # noqa: E731
             at.append((f(ym), f(y0), f(y1)))
-    if len(at) < 2:
+    if len(at) != 2:  # a convex quadrilateral spans a slab with two edges or none
         return None
-    at.sort()
-    return (at[0][1], at[0][2]), (at[-1][1], at[-1][2])
+    lo, hi = sorted(at)
+    return (lo[1], lo[2]), (hi[1], hi[2])
 
 
 def wall_pieces(wall: Wall, y_lo: float, y_hi: float, height: float) -> list[Piece]:
@@ -125,10 +119,9 @@ def wall_pieces(wall: Wall, y_lo: float, y_hi: float, height: float) -> list[Pie
         holes = []
         for poly in polys:
             span = _span(poly, y0, y1)
-            if span is not None:
+            if span is not None:  # clipped to the wall (a hole past the top is then empty)
                 (l0, l1), (h0, h1) = [tuple(min(max(z, 0.0), height) for z in e) for e in span]
-                if max(h0 - l0, h1 - l1) > _THIN:
-                    holes.append((l0, l1, h0, h1))
+                holes.append((l0, l1, h0, h1))
         holes.sort(key=lambda h: h[0] + h[1])
         b0 = b1 = 0.0  # the solid part below each hole (or the merged holes), then above the last
         for l0, l1, h0, h1 in holes:

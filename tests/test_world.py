@@ -373,3 +373,77 @@ def test_yaw_error_converges_from_either_side(path, yaw0):
         yaws.append(np.degrees(np.arctan2(rot[1, 0], rot[0, 0])))
     assert abs(yaws[-1]) < 1.0 and abs(yaws[250]) < abs(yaw0)   # turning back within 0.5 s
     assert np.linalg.norm(data.qpos[scene.drone_qpos[0]:scene.drone_qpos[0] + 3] - [0, 0, 2]) < 0.05
+
+
+# ----------------------------------------------------------------------------- the cascade by hand
+def _torque(drone, ctrl):
+    """(T, tau) the ctrl delivers: the drone's own allocation (the wrench MuJoCo applies, tested above)."""
+    w = drone.allocation @ ctrl
+    return w[0], w[1:]
+
+
+def test_gyroscopic_term_with_a_full_inertia_by_hand():
+    """On its reference, level and yaw 0 (R = R_d = I, e_R = 0, w_d = 0) a drone spinning at w
+    gets tau = -k_w w + w x (J w) (Lee et al.'s law), J with off-diagonal terms; checked with
+    numpy's cross product."""
+    from swarm.world.tracker import Reference, Tracker
+    drone = load_drone(F450)
+    tr = Tracker(drone, 1)
+    J = np.diag(drone.inertia) + np.array([[0, 4e-4, -3e-4], [4e-4, 0, 5e-4], [-3e-4, 5e-4, 0]])
+    tr.J = J
+    w = np.array([0.4, -0.3, 0.05])
+    z = np.zeros((1, 3))
+    ref = Reference(pos=np.array([[0.0, 0.0, 2.0]]), vel=z, acc=z, jerk=z, yaw=np.zeros(1))
+    ctrl = tr(np.array([[0.0, 0.0, 2.0]]), z, np.eye(3)[None], w[None], ref)[0]
+    assert not tr.saturated[0]
+    T, tau = _torque(drone, ctrl)
+    np.testing.assert_allclose(T, drone.mass * 9.81, rtol=1e-3)
+    np.testing.assert_allclose(tau, -tr.kw * w + np.cross(w, J @ w), atol=1e-9)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7, -2.0])
+def test_body_rates_from_the_jerk_by_hand(yaw):
+    """Hovering yawed by psi with a horizontal jerk j in the reference: the thrust axis must turn as
+    z_b' = w x z_b = j / g, so in the world w = (-j_y, j_x, 0) / g (derived from the kinematics,
+    not from the code's projections), w_b = R^T w. A drone already spinning at that w_b gets no
+    feedback torque: tau = w_b x (J w_b)."""
+    from scipy.spatial.transform import Rotation
+    from swarm.world.tracker import Reference, Tracker
+    drone = load_drone(F450)
+    tr = Tracker(drone, 1)
+    R = Rotation.from_euler("z", yaw).as_matrix()
+    j = np.array([0.6, -0.4, 0.0])
+    w_body = R.T @ (np.array([-j[1], j[0], 0.0]) / 9.81)
+    z = np.zeros((1, 3))
+    ref = Reference(pos=np.array([[1.0, 0.0, 2.0]]), vel=z, acc=z, jerk=j[None], yaw=np.array([yaw]))
+    ctrl = tr(np.array([[1.0, 0.0, 2.0]]), z, R[None], w_body[None], ref)[0]
+    assert not tr.saturated[0]
+    _, tau = _torque(drone, ctrl)
+    J = np.asarray(drone.inertia_tensor)
+    np.testing.assert_allclose(tau, np.cross(w_body, J @ w_body), atol=1e-9)
+
+
+@pytest.mark.parametrize("direction", [(1.0, 0.0), (0.6, -0.8)])
+def test_tilt_limit_by_hand(direction):
+    """A reference acceleration far beyond a 5 deg tilt limit: the commanded thrust axis is tilted
+    by exactly 5 deg towards it, so from level (R = I, w = 0) the torque is -k_R e_R for
+    R_d's z axis e3 turned by 5 deg about e3 x direction (scipy), its x axis towards yaw 0, e_R =
+    vee(R_d^T - R_d) / 2, and the thrust on the level body still holds the weight."""
+    from scipy.spatial.transform import Rotation
+    from swarm.world.tracker import Reference, Tracker, TrackerGains
+    drone = load_drone(F450)
+    tr = Tracker(drone, 1, TrackerGains(max_tilt_deg=5.0))
+    d = np.array([*direction, 0.0])
+    z = np.zeros((1, 3))
+    ref = Reference(pos=np.array([[0.0, 0.0, 2.0]]), vel=z, acc=(6.0 * d)[None], jerk=z, yaw=np.zeros(1))
+    ctrl = tr(np.array([[0.0, 0.0, 2.0]]), z, np.eye(3)[None], z, ref)[0]
+    assert not tr.saturated[0]
+    T, tau = _torque(drone, ctrl)
+    zb = Rotation.from_rotvec(np.radians(5.0) * np.cross([0, 0, 1.0], d)).apply([0, 0, 1.0])
+    yb = np.cross(zb, [1.0, 0, 0])  # x_b towards the yaw reference 0 (Mellinger & Kumar)
+    yb /= np.linalg.norm(yb)
+    Rd = np.column_stack([np.cross(yb, zb), yb, zb])
+    S = Rd.T - Rd  # R_d^T R - R^T R_d at R = I: skew, vee(S) = (S_21, S_02, S_10)
+    e_R = 0.5 * np.array([S[2, 1], S[0, 2], S[1, 0]])
+    np.testing.assert_allclose(tau, -tr.kR * e_R, atol=1e-9)
+    np.testing.assert_allclose(T, drone.mass * 9.81, rtol=1e-9)  # |F| cos 5 deg on the level body

@@ -167,7 +167,7 @@ WALLS = {
                           Opening("b", y=1.0, z=4.5, width=4.0, height=2.0, angle_deg=-35.0)),
     "past the edges": (Opening("edge", y=9.0, z=0.5, width=6.0, height=3.0, angle_deg=40.0),
                        Opening("top", y=-5.0, z=10.5, width=3.0, height=3.0, angle_deg=0.0)),
-    "tilted past the top": (Opening("t", y=0.0, z=10.5, width=6.0, height=2.0, angle_deg=20.0),),
+    "tilted past the top": (Opening("t", y=0.0, z=11.5, width=6.0, height=2.0, angle_deg=20.0),),  # its lower edge meets the top
 }
 
 

@@ -447,3 +447,25 @@ def test_tilt_limit_by_hand(direction):
     e_R = 0.5 * np.array([S[2, 1], S[0, 2], S[1, 0]])
     np.testing.assert_allclose(tau, -tr.kR * e_R, atol=1e-9)
     np.testing.assert_allclose(T, drone.mass * 9.81, rtol=1e-9)  # |F| cos 5 deg on the level body
+
+
+@pytest.mark.parametrize("kind", ["hover", "step", "circle", "figure8"])
+def test_single_drone_references_are_consistent_derivatives(kind):
+    """`swarm track`'s references: vel, acc and jerk are the time derivatives of pos (numpy's
+    finite differences, away from the step and from the end of the 2 s spin-up of the rate,
+    where the acceleration has a kink; the jerk once the spin-up is over), from any start."""
+    from swarm.world.tracker import test_reference as reference
+    t = np.arange(0.0, 10.0, 1e-4)
+    start = np.array([1.0, -2.0, 3.0])
+    pos, vel, acc, jerk = reference(kind, t, 2.0, start)
+    np.testing.assert_array_equal(pos[0], start)
+    d = (lambda x: np.gradient(x, t, axis=0))
+    inner = (t > 0.01) & (t < 9.99) & (np.abs(t - 1.0) > 0.01) & (np.abs(t - 2.0) > 0.01)  # the step at 1 s, the spin-up's end
+    np.testing.assert_allclose(d(pos)[inner], vel[inner], atol=1e-5)
+    np.testing.assert_allclose(d(vel)[inner], acc[inner], atol=1e-5)
+    late = inner & (t > 2.01)
+    np.testing.assert_allclose(d(acc)[late], jerk[late], atol=1e-5)
+    if kind == "step":
+        np.testing.assert_allclose(pos[t >= 1.0], np.broadcast_to(start + [1.0, 0.0, 0.0], pos[t >= 1.0].shape))
+    if kind in ("circle", "figure8"):  # it moves, 2 m wide, at about the speed asked
+        assert np.ptp(pos[:, 0]) > 3.0 and 1.0 < np.linalg.norm(vel[t > 3], axis=1).max() < 3.0

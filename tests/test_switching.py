@@ -278,3 +278,24 @@ def test_paper_corridor_flies_at_every_order_and_law(law, m):
     assert mt["max_tracking_error_m"] < 0.10
     assert res.log["switching"].shape[1:] == (3, 3) and np.isfinite(res.log["switching"]).all()
     assert mt["formation_error_final"] < 1e-2
+
+
+def test_gauss_seidel_settles_the_relay_problem_on_the_sparse_path():
+    """Under Omega_bar each follower's Gamma block is its own 3 x 3, so projected Gauss-Seidel
+    solves the relay problem every step and block principal pivoting is never needed (a
+    70-agent lattice leaving its nominal shape: sigma saturates and then slides)."""
+    from swarm.planning.lattice import lattice_formation
+    r, nb, leaders, w = lattice_formation(70)
+    fm = follower_matrix(r, nb, leaders, weights=w)
+    ag = Integrator.positions(4)
+    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=3.0, c2=50.0, law="follower")
+    keys = [Keyframe(0.0, 1.0, np.eye(3), np.array([6.0, 0, 0]), r[list(fm.leaders)]),
+            Keyframe(1.0, 0.5, np.eye(3), np.array([6.0, 0, 0]), r[list(fm.leaders)])]
+    x0 = np.hstack([r, np.zeros((70, 9))])
+    x0[:, :3] += np.random.default_rng(0).normal(scale=0.5, size=(70, 3))  # off the formation
+    pl = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 4), x0, PlannerConfig(law="follower", dt=1e-3))
+    assert pl._fused is None and pl._response is not None   # the stage-wise path
+    t, states, _ = pl.run(1.5, log_every=100)
+    assert pl.relay_pivots_max == 0 and pl.relay_unconverged == 0
+    sw = np.abs(pl.simulate(1.6, log_every=1).switching) / pl.c2
+    assert (sw > 1 - 1e-12).any() or np.abs(sw).max() > 0.1  # the switching is at work, not idle

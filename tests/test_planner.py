@@ -137,3 +137,30 @@ def test_boundary_layer_saturates_v_over_phi():
         Planner(fm, ag, g, sch, x0, PlannerConfig(switching="boundary"))
     with pytest.raises(ValueError, match="unknown switching"):
         Planner(fm, ag, g, sch, x0, PlannerConfig(switching="smooth"))
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_each_follower_law_reads_what_its_equation_says(law):
+    """The followers' inputs u_f move with the observers' eta (eq. follower, follower1), with the
+    true states x (eq. rea: relative states, no observer), or with the per-edge relative
+    observers only (eq. followerr), and with nothing else; the leaders' u with their own eta."""
+    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3])
+    ag = Integrator.positions(2)
+    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.0, c2=5.0, law=law)
+    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], np.zeros(3), smoothness=3)
+    pl = Planner(fm, ag, g, sch, np.hstack([PAPER_R, np.zeros((7, 3))]), PlannerConfig(law=law, dt=1e-3))
+    rng = np.random.default_rng(3)
+    s = pl.s + rng.normal(size=pl.s.shape)
+    rho, noise, sigma = rng.normal(size=(4, 3)), np.zeros((7, 3)), np.zeros((3, 3))
+    n3 = 7 * 6
+    parts = {"x": slice(0, n3), "eta": slice(n3, 2 * n3), "rel": slice(2 * n3, s.size)}
+    base = pl._rhs(s, rho, noise, sigma)[1]
+    moved = {}
+    for name, sl in parts.items():
+        ds = np.zeros_like(s)
+        ds[sl] = rng.normal(size=ds[sl].shape)
+        moved[name] = np.abs(pl._rhs(s + ds, rho, noise, sigma)[1] - base).max(axis=1) > 1e-12
+    reads = {"follower": "eta", "follower1": "eta", "rea": "x", "followerr": "rel"}[law]
+    for name, hit in moved.items():  # internal order: leaders first
+        assert hit[4:].all() == (name == reads) and (hit[4:].any() == (name == reads)), (law, name)
+        assert hit[:4].all() == (name == "eta"), (law, name)

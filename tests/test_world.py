@@ -467,5 +467,5 @@ def test_single_drone_references_are_consistent_derivatives(kind):
     np.testing.assert_allclose(d(acc)[late], jerk[late], atol=1e-5)
     if kind == "step":
         np.testing.assert_allclose(pos[t >= 1.0], np.broadcast_to(start + [1.0, 0.0, 0.0], pos[t >= 1.0].shape))
-    if kind in ("circle", "figure8"):  # it moves, 2 m wide, at about the speed asked
-        assert np.ptp(pos[:, 0]) > 3.0 and 1.0 < np.linalg.norm(vel[t > 3], axis=1).max() < 3.0
+    if kind in ("circle", "figure8"):  # radius 2 m: 4 m along x, at about the speed asked
+        assert abs(np.ptp(pos[:, 0]) - 4.0) < 0.01 and 1.0 < np.linalg.norm(vel[t > 3], axis=1).max() < 3.0

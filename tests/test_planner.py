@@ -164,3 +164,25 @@ def test_each_follower_law_reads_what_its_equation_says(law):
     for name, hit in moved.items():  # internal order: leaders first
         assert hit[4:].all() == (name == reads) and (hit[4:].any() == (name == reads)), (law, name)
         assert hit[:4].all() == (name == "eta"), (law, name)
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_observer_laws_couple_the_neighbours_innovations(law):
+    """eq. (follower)/(follower1): a follower's observer gets c1 L sum_j w_ij (C eta_j - y_j), so
+    moving the leaders' true states (their outputs y_j) moves the followers' eta'; under rea and
+    followerr a follower's own observer sees only its own output."""
+    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3])
+    ag = Integrator.positions(2)
+    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.0, c2=5.0, law=law)
+    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], np.zeros(3), smoothness=3)
+    pl = Planner(fm, ag, g, sch, np.hstack([PAPER_R, np.zeros((7, 3))]), PlannerConfig(law=law, dt=1e-3))
+    rng = np.random.default_rng(4)
+    s = pl.s + rng.normal(size=pl.s.shape)
+    rho, noise, sigma = rng.normal(size=(4, 3)), np.zeros((7, 3)), np.zeros((3, 3))
+    ds = np.zeros_like(s)
+    ds[:4 * 6] = rng.normal(size=4 * 6)  # the leaders' x (internal order: leaders first)
+    n3 = 7 * 6
+    deta = pl._rhs(s + ds, rho, noise, sigma)[0][n3:2 * n3] - pl._rhs(s, rho, noise, sigma)[0][n3:2 * n3]
+    follower_rows = np.abs(deta.reshape(7, 6)[4:, :-3]).max(axis=1)  # not the last block: B u_i (rea's u moves)
+    assert np.all(follower_rows > 1e-9) == (law in ("follower", "follower1")), law
+    assert np.all(follower_rows < 1e-12) == (law not in ("follower", "follower1")), law

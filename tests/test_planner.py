@@ -139,19 +139,26 @@ def test_boundary_layer_saturates_v_over_phi():
         Planner(fm, ag, g, sch, x0, PlannerConfig(switching="smooth"))
 
 
-@pytest.mark.parametrize("law", LAWS)
-def test_each_follower_law_reads_what_its_equation_says(law):
-    """The followers' inputs u_f move with the observers' eta (eq. follower, follower1), with the
-    true states x (eq. rea: relative states, no observer), or with the per-edge relative
-    observers only (eq. followerr), and with nothing else; the leaders' u with their own eta."""
+def _second_order_paper_at_random_state(law, seed):
+    """The paper's formation as second-order agents under ``law``, at a random flat state s
+    (internal order), with random leader inputs rho, no noise and a held sigma = 0; the generator
+    goes on from there."""
     fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3])
     ag = Integrator.positions(2)
     g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.0, c2=5.0, law=law)
     sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], np.zeros(3), smoothness=3)
     pl = Planner(fm, ag, g, sch, np.hstack([PAPER_R, np.zeros((7, 3))]), PlannerConfig(law=law, dt=1e-3))
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     s = pl.s + rng.normal(size=pl.s.shape)
-    rho, noise, sigma = rng.normal(size=(4, 3)), np.zeros((7, 3)), np.zeros((3, 3))
+    return pl, s, rng.normal(size=(4, 3)), np.zeros((7, 3)), np.zeros((3, 3)), rng
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_each_follower_law_reads_what_its_equation_says(law):
+    """The followers' inputs u_f move with the observers' eta (eq. follower, follower1), with the
+    true states x (eq. rea: relative states, no observer), or with the per-edge relative
+    observers only (eq. followerr), and with nothing else; the leaders' u with their own eta."""
+    pl, s, rho, noise, sigma, rng = _second_order_paper_at_random_state(law, seed=3)
     n3 = 7 * 6
     parts = {"x": slice(0, n3), "eta": slice(n3, 2 * n3), "rel": slice(2 * n3, s.size)}
     base = pl._rhs(s, rho, noise, sigma)[1]
@@ -171,14 +178,7 @@ def test_observer_laws_couple_the_neighbours_innovations(law):
     """eq. (follower)/(follower1): a follower's observer gets c1 L sum_j w_ij (C eta_j - y_j), so
     moving the leaders' true states (their outputs y_j) moves the followers' eta'; under rea and
     followerr a follower's own observer sees only its own output."""
-    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3])
-    ag = Integrator.positions(2)
-    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.0, c2=5.0, law=law)
-    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], np.zeros(3), smoothness=3)
-    pl = Planner(fm, ag, g, sch, np.hstack([PAPER_R, np.zeros((7, 3))]), PlannerConfig(law=law, dt=1e-3))
-    rng = np.random.default_rng(4)
-    s = pl.s + rng.normal(size=pl.s.shape)
-    rho, noise, sigma = rng.normal(size=(4, 3)), np.zeros((7, 3)), np.zeros((3, 3))
+    pl, s, rho, noise, sigma, rng = _second_order_paper_at_random_state(law, seed=4)
     ds = np.zeros_like(s)
     ds[:4 * 6] = rng.normal(size=4 * 6)  # the leaders' x (internal order: leaders first)
     n3 = 7 * 6

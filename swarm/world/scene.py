@@ -215,12 +215,15 @@ def _without_visuals(child: mujoco.MjSpec) -> None:
     def inertia(sp: mujoco.MjSpec):
         m = sp.compile()
         return [getattr(m, f).copy() for f in ("body_mass", "body_inertia", "body_ipos", "body_iquat")]
-    gone = [g for g in child.geoms if g.contype == 0 and g.conaffinity == 0 and g.fluid_ellipsoid == 0]
+
+    def visual_only(sp: mujoco.MjSpec) -> list:
+        return [g for g in sp.geoms if g.contype == 0 and g.conaffinity == 0 and g.fluid_ellipsoid == 0]
+    gone = visual_only(child)
     if not gone:
         return
     trial = child.copy()
     before = inertia(trial)
-    for g in [g for g in trial.geoms if g.contype == 0 and g.conaffinity == 0 and g.fluid_ellipsoid == 0]:
+    for g in visual_only(trial):
         trial.delete(g)
     try:
         after = inertia(trial)

@@ -449,6 +449,112 @@ def test_tilt_limit_by_hand(direction):
     np.testing.assert_allclose(T, drone.mass * 9.81, rtol=1e-9)  # |F| cos 5 deg on the level body
 
 
+def _level_rot_for(zb, yaw=0.0):
+    """R_d by Mellinger & Kumar's construction: z_b given, x_b towards the yaw reference."""
+    yb = np.cross(zb, [np.cos(yaw), np.sin(yaw), 0.0])
+    yb /= np.linalg.norm(yb)
+    return np.column_stack([np.cross(yb, zb), yb, zb])
+
+
+@pytest.mark.parametrize("direction", [(1.0, 0.0), (0.6, -0.8)])
+def test_thrust_bound_holds_the_height_first_by_hand(direction):
+    """A drone with little thrust margin (CF2-like, thrust-to-weight 1.32) asked for 20 m/s^2
+    sideways keeps the vertical 1 g and tilts only as far as its full thrust allows,
+    cos(tilt) = g / (T_max / m), 40.8 deg, well inside the 70 deg tilt limit. So on R_d (z
+    axis turned by that angle towards the demand, scipy; x axis towards yaw 0) with w = 0 it
+    pushes its full thrust with no torque. Its thrust and moment motors are separate, so full
+    thrust leaves the torques free: any other tilt would show as a torque."""
+    from scipy.spatial.transform import Rotation
+    from swarm.world.tracker import Reference, Tracker
+    drone = load_drone(CF2)
+    tr = Tracker(drone, 1)
+    d = np.array([*direction, 0.0])
+    tilt = np.arccos(9.81 / (drone.max_thrust / drone.mass))
+    assert np.degrees(tilt) == pytest.approx(40.8, abs=0.1)
+    Rd = _level_rot_for(Rotation.from_rotvec(tilt * np.cross([0, 0, 1.0], d)).apply([0, 0, 1.0]))
+    z = np.zeros((1, 3))
+    ref = Reference(pos=np.array([[0.0, 0.0, 2.0]]), vel=z, acc=(20.0 * d)[None], jerk=z, yaw=np.zeros(1))
+    ctrl = tr(np.array([[0.0, 0.0, 2.0]]), z, Rd[None], z, ref)[0]
+    T, tau = _torque(drone, ctrl)
+    np.testing.assert_allclose(T, drone.max_thrust, rtol=1e-9)
+    np.testing.assert_allclose(tau, 0.0, atol=1e-12)
+    assert not tr.saturated[0]
+
+
+def test_a_climb_beyond_full_thrust_does_not_tilt():
+    """Asked for more vertical acceleration than full thrust gives, and for some sideways as
+    well, the drone (CF2-like) spends it all on the height: no tilt from level (tau = 0) and
+    full thrust (the thrust motor at its top)."""
+    from swarm.world.tracker import Reference, Tracker
+    drone = load_drone(CF2)
+    tr = Tracker(drone, 1)
+    z = np.zeros((1, 3))
+    ref = Reference(pos=np.array([[0.0, 0.0, 2.0]]), vel=z, acc=np.array([[3.0, -2.0, 10.0]]), jerk=z,
+                    yaw=np.zeros(1))
+    ctrl = tr(np.array([[0.0, 0.0, 2.0]]), z, np.eye(3)[None], z, ref)[0]
+    T, tau = _torque(drone, ctrl)
+    np.testing.assert_allclose(tau, 0.0, atol=1e-12)
+    np.testing.assert_allclose(T, drone.max_thrust, rtol=1e-9)
+
+
+def test_a_yaw_demand_beyond_the_rotors_gets_what_is_left_and_is_flagged():
+    """The F450 at hover, yawed by psi from its reference: Lee et al.'s law asks for
+    tau_z = -k_R sin(psi). At psi = 0.01 the rotors can give it (not saturated); at 0.03 they
+    cannot: the thrust and the (zero) roll/pitch torques are kept, the yaw torque is cut to what
+    is left, with its sign, a rotor sits at its bound, and the drone is flagged as saturated."""
+    from scipy.spatial.transform import Rotation
+    from swarm.world.tracker import Reference, Tracker
+    drone = load_drone(F450)
+    tr = Tracker(drone, 1)
+    z = np.zeros((1, 3))
+    p = np.array([[0.0, 0.0, 2.0]])
+    ref = Reference(pos=p, vel=z, acc=z, jerk=z, yaw=np.zeros(1))
+    for psi, cut in ((0.01, False), (0.03, True)):
+        ctrl = tr(p, z, Rotation.from_euler("z", psi).as_matrix()[None], z, ref)[0]
+        T, tau = _torque(drone, ctrl)
+        asked = -tr.kR[2] * np.sin(psi)
+        np.testing.assert_allclose(T, drone.mass * 9.81, rtol=1e-9)
+        np.testing.assert_allclose(tau[:2], 0.0, atol=1e-12)
+        assert bool(tr.saturated[0]) is cut
+        if cut:
+            assert 0.5 * abs(asked) < abs(tau[2]) < abs(asked) and np.sign(tau[2]) == np.sign(asked)
+            assert np.isclose(ctrl, drone.ctrl_min, atol=1e-9).any() or np.isclose(ctrl, drone.ctrl_max, atol=1e-9).any()
+        else:
+            np.testing.assert_allclose(tau[2], asked, rtol=1e-9)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_attitude_loop_has_the_bandwidth_and_damping_asked_for(axis):
+    """Lee et al.'s attitude law with the gains scaled by the inertia: about each body axis the
+    linearised loop J th'' = tau(th, th') must be s^2 + 2 zeta w_n s + w_n^2 with the
+    TrackerGains' w_n and zeta. The stiffness and damping are read from the torques at a small
+    angle (R a rotation about that axis, e_R = sin th) and at a small rate, on the F450 at hover
+    (diagonal inertia, so no gyroscopic term), and the poles' modulus and damping ratio
+    compared with the gains (numpy's roots)."""
+    from scipy.spatial.transform import Rotation
+    from swarm.world.tracker import Reference, Tracker, TrackerGains
+    drone = load_drone(F450)
+    gains = TrackerGains(att_bandwidth=22.0, att_damping=0.7)
+    tr = Tracker(drone, 1, gains)
+    e = np.eye(3)[axis]
+    J = drone.inertia_tensor[axis, axis]
+    z = np.zeros((1, 3))
+    p = np.array([[0.0, 0.0, 2.0]])
+    ref = Reference(pos=p, vel=z, acc=z, jerk=z, yaw=np.zeros(1))
+    th, rate = 0.02, 0.3
+    ctrl = tr(p, z, Rotation.from_rotvec(th * e).as_matrix()[None], z, ref)[0]
+    assert not tr.saturated[0]
+    stiffness = -_torque(drone, ctrl)[1][axis] / np.sin(th) / J
+    ctrl = tr(p, z, np.eye(3)[None], (rate * e)[None], ref)[0]
+    assert not tr.saturated[0]
+    tau = _torque(drone, ctrl)[1]
+    np.testing.assert_allclose(np.delete(tau, axis), 0.0, atol=1e-12)
+    damping = -tau[axis] / rate / J
+    poles = np.roots([1.0, damping, stiffness])
+    np.testing.assert_allclose(np.abs(poles), 22.0, rtol=1e-9)
+    np.testing.assert_allclose(-poles.real / np.abs(poles), 0.7, rtol=1e-9)
+
+
 @pytest.mark.parametrize("kind", ["hover", "step", "circle", "figure8"])
 def test_single_drone_references_are_consistent_derivatives(kind):
     """`swarm track`'s references: vel, acc and jerk are the time derivatives of pos (numpy's

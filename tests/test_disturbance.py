@@ -4,6 +4,7 @@ import re
 from pathlib import Path
 
 import mujoco
+import numba
 import numpy as np
 import pytest
 
@@ -54,7 +55,10 @@ def test_no_disturbance_flies_todays_paper_run_exactly():
     assert absent.metrics["disturbance"]["enabled"] is False and set(absent.log) == set(zero.log)
     golden = np.load(ROOT / "tests" / "fixtures" / "paper_log_every_50th.npz")
     for k in golden.files:
-        np.testing.assert_array_equal(absent.log[k][::50], golden[k], err_msg=k)
+        if numba.config.DISABLE_JIT:  # mutation runs: the kernels as Python round differently (1e-19 m seen)
+            np.testing.assert_allclose(absent.log[k][::50], golden[k], rtol=1e-9, atol=1e-12, err_msg=k)
+        else:
+            np.testing.assert_array_equal(absent.log[k][::50], golden[k], err_msg=k)
 
 
 @pytest.mark.slow

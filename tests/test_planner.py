@@ -186,3 +186,57 @@ def test_observer_laws_couple_the_neighbours_innovations(law):
     follower_rows = np.abs(deta.reshape(7, 6)[4:, :-3]).max(axis=1)  # not the last block: B u_i (rea's u moves)
     assert np.all(follower_rows > 1e-9) == (law in ("follower", "follower1")), law
     assert np.all(follower_rows < 1e-12) == (law not in ("follower", "follower1")), law
+
+
+# ----------------------------------------------------------------------------- pieces, by hand
+@pytest.mark.parametrize("m", [1, 3])
+@pytest.mark.parametrize("law", ["follower", "follower1", "rea"])
+def test_fastest_mode_bounds_the_followers_block_form(m, law):
+    """fastest_mode works per eigenvalue mu of the followers' coupling block; the whole linear
+    part it stands for, written out with Kronecker products (eq. tr2: I x A + c1 (W_ff x BK)
+    for the states, I x A + (I + c1 W_ff) x LC for the observers of follower/follower1, I x A +
+    I x LC for rea; W_ff = Omega_ff^T Omega_ff under follower1, I otherwise), has no eigenvalue
+    beyond it, and one at it up to the leaders' own closed loop."""
+    from swarm.planning.dynamics import leader_closed_loop
+    from swarm.planning.planner import fastest_mode
+    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
+    ag = Integrator.positions(m)
+    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=20.0)
+    A, B, C = ag.A, ag.B, ag.C
+    nf = fm.omega_ff.shape[0]
+    W = fm.omega_ff.T @ fm.omega_ff if law == "follower1" else np.eye(nf)
+    I = np.eye(nf)
+    states = np.kron(I, A) + g.c1 * np.kron(W, B @ g.K)
+    obs = np.kron(I, A) + (np.kron(I + g.c1 * W, g.L @ C) if law != "rea" else np.kron(I, g.L @ C))
+    radius = max(np.abs(np.linalg.eigvals(M)).max() for M in (states, obs))
+    leaders = np.abs(np.linalg.eigvals(leader_closed_loop(g.beta, A, g.L, C))).max()
+    rate = fastest_mode(fm, ag, g, law)
+    assert radius <= rate * (1 + 1e-9)
+    assert rate == pytest.approx(max(radius, leaders), rel=1e-9)
+    if law == "follower1":
+        assert np.linalg.eigvalsh(W).max() > 2  # the paper's formation: the coupling block matters
+
+
+def test_greedy_colouring_is_proper_on_graphs_that_need_many_colours():
+    """The sigma-response probes share a column only between nodes that do not conflict: the
+    colouring must be proper, also for cliques (K5 needs 5 colours) and random graphs."""
+    import scipy.sparse as sp
+    from swarm.planning.planner import _greedy_colouring
+    rng = np.random.default_rng(3)
+    graphs = [np.ones((5, 5), bool)] + [rng.random((12, 12)) < p for p in (0.2, 0.5, 0.8)]
+    for g in graphs:
+        g = g | g.T
+        np.fill_diagonal(g, True)
+        colour = _greedy_colouring(sp.csr_matrix(g))
+        off = g & ~np.eye(len(g), dtype=bool)
+        assert (colour >= 0).all()
+        assert not (off & (colour[:, None] == colour[None, :])).any()
+    assert len(set(_greedy_colouring(sp.csr_matrix(np.ones((5, 5), bool))).tolist())) == 5
+
+
+def test_desired_positions_default_to_the_positions_alone():
+    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
+    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=2)
+    t = np.array([0.0, 1.0])
+    np.testing.assert_array_equal(desired_positions(fm, sch, t), desired_positions(fm, sch, t, 0))
+    assert desired_positions(fm, sch, t).shape == (1, 2, 7, 3)

@@ -20,8 +20,9 @@ from swarm.planning.dynamics import Integrator, c2_measured, design_gains, leade
 from swarm.planning.formation import FormationError, follower_matrix
 from swarm.planning.maneuver import Keyframe, Schedule, rotation_from_rpy, to_derivatives
 from swarm.planning.laws import relay_gauss_seidel
-from swarm.planning.planner import (LAWS, Planner, PlannerConfig, desired_positions, fastest_mode,
+from swarm.planning.planner import (LAWS, Planner, PlannerConfig, desired_positions, fastest_mode, formation_error,
                                     formation_error_final, relay_solve)
+from conftest import PAPER_NB, PAPER_R, PAPER_W
 
 ORDERS = (1, 2, 3, 4, 5)
 REST = 0.5  # s: the paper's formation is at rest over the last 2 s; the chattering tests look at the last 0.5 s
@@ -299,3 +300,51 @@ def test_gauss_seidel_settles_the_relay_problem_on_the_sparse_path():
     assert pl.relay_pivots_max == 0 and pl.relay_unconverged == 0
     sw = np.abs(pl.simulate(1.6, log_every=1).switching) / pl.c2
     assert (sw > 1 - 1e-12).any() or np.abs(sw).max() > 0.1  # the switching is at work, not idle
+
+
+def test_relay_solver_iterations_and_its_cap():
+    """An unconstrained solution inside the box is the answer at the first iteration; a problem
+    that needs three pivoting rounds, capped at two, returns -1 with the last iterate clipped
+    to the box; the cap reached exactly (three) still solves it."""
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(4, 4))
+    M = M @ M.T + 0.5 * np.eye(4)
+    inside, s_star = np.zeros(4), np.array([0.5, -0.2, 0.1, 0.9])
+    assert relay_solve(-M, M @ s_star, inside) == 1  # w = a - M sigma = 0 at s_star, inside the box
+    np.testing.assert_allclose(inside, s_star, atol=1e-12)
+    rng = np.random.default_rng(0)
+    for _ in range(5):  # the fifth problem drawn from this generator needs 3 rounds
+        M = rng.normal(size=(4, 4))
+        M = M @ M.T + 0.5 * np.eye(4)
+        a = 3 * rng.normal(size=4)
+    full = np.zeros(4)
+    assert relay_solve(-M, a, full) == 3
+    capped = np.full(4, 7.0)
+    assert relay_solve(-M, a, capped, max_iter=2) == -1
+    assert np.all(np.abs(capped) <= 1) and not np.allclose(capped, full)
+    exact = np.zeros(4)
+    assert relay_solve(-M, a, exact, max_iter=3) == 3
+    np.testing.assert_array_equal(exact, full)
+
+
+def test_formation_error_on_one_snapshot_and_on_positions_only():
+    """eq. (obj2) is zero for followers placed at -Omega_ff^-1 Omega_fl times the leaders' states;
+    formation_error takes one snapshot (n, m, 3) as well as a time series, and
+    formation_error_final looks at the positions only (the followers' velocities are off)."""
+    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
+    rng = np.random.default_rng(4)
+    x = np.zeros((7, 2, 3))
+    x[list(fm.leaders)] = rng.normal(size=(4, 2, 3))
+    x[list(fm.followers)] = -np.einsum("fl,lmd->fmd", fm.sigma_matrix, x[list(fm.leaders)])
+    assert formation_error(fm, x) == pytest.approx(0.0, abs=1e-12)
+    x[list(fm.followers), 1] += 0.5  # velocities off the formation, positions on it
+    assert formation_error(fm, x) == pytest.approx(formation_error(fm, x[None])[0], rel=1e-12)
+    assert formation_error(fm, x) == pytest.approx(0.5 * np.sqrt(3 * 3), rel=1e-12)
+    assert formation_error_final(fm, np.stack([x + 1.0, x])) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_implicit_switching_refuses_a_step_whose_sigma_gain_is_not_negative():
+    from swarm.planning.planner import _require_negative_diagonal
+    _require_negative_diagonal(np.array([-2.0, -1e-3]))
+    with pytest.raises(ValueError, match=r"must be negative \(K B < 0\).*up to 0\.5.*lower dt"):
+        _require_negative_diagonal(np.array([-1.0, 0.5]))

@@ -240,3 +240,21 @@ def test_desired_positions_default_to_the_positions_alone():
     t = np.array([0.0, 1.0])
     np.testing.assert_array_equal(desired_positions(fm, sch, t), desired_positions(fm, sch, t, 0))
     assert desired_positions(fm, sch, t).shape == (1, 2, 7, 3)
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_planner_refuses_a_step_its_own_laws_fastest_mode_cannot_resolve(law):
+    """RK4 is stable for dt |lambda| <= 2.5; the limit is the fastest mode of the law chosen
+    (follower1's is 4 to 11 times the Omega_bar laws' on the paper's formation): just above it
+    the planner refuses with the numbers, just below it runs."""
+    from swarm.planning.planner import fastest_mode
+    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
+    ag = Integrator.positions(3)
+    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=20.0)
+    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=3)
+    x0 = np.zeros((7, 9))
+    x0[:, :3] = PAPER_R
+    limit = 2.5 / fastest_mode(fm, ag, g, law)
+    with pytest.raises(ValueError, match=r"dt = .* is too long for this closed loop: its fastest mode is"):
+        Planner(fm, ag, g, sch, x0, PlannerConfig(law=law, dt=1.02 * limit))
+    Planner(fm, ag, g, sch, x0, PlannerConfig(law=law, dt=0.98 * limit))

@@ -104,3 +104,31 @@ def test_leader_transient_peaking_late_matches_the_closed_form():
     assert np.all(np.diff(u(np.linspace(0.0, 0.35, 100))) > 0)
     got = leader_transient_sup(g.beta, ag.A, g.L, ag.C, e0, np.zeros_like(e0), duration=short, dt=0.0625)
     assert got == pytest.approx(u(short), rel=1e-9)
+
+
+# ----------------------------------------------------------------------------- the agent model's checks
+def test_default_output_is_the_position():
+    """Integrator.positions(m): y = C x is the agent's position p (x = (p, p', ..., p^(m-1)))."""
+    for m in (1, 2, 4):
+        x = np.arange(3.0 * m) + 1.0
+        np.testing.assert_array_equal(Integrator.positions(m).C @ x, x[:3])
+
+
+@pytest.mark.parametrize("agent, key, reason", [
+    (Integrator(m=0, C=np.zeros((3, 0))), "dynamics.order", r"m must be >= 1, got 0"),
+    (Integrator(m=2, C=np.eye(3, 5)), "dynamics.C", r"3m = 6 columns, got shape \(3, 5\)"),
+    (Integrator(m=2, C=np.ones(6)), "dynamics.C", r"3m = 6 columns, got shape \(6,\)"),
+    (Integrator(m=2, C=np.hstack([np.zeros((3, 3)), np.eye(3)])), "dynamics.C", r"not observable"),
+])
+def test_unfit_agent_models_name_their_key_and_reason(agent, key, reason):
+    with pytest.raises(GainError, match=reason) as e:
+        agent.check()
+    assert e.value.key == key
+
+
+@pytest.mark.parametrize("poles", [[-1.0, 0.0], [-2.0, 0.5], [1j, -1j]])
+def test_poles_on_or_right_of_the_imaginary_axis_are_refused(poles):
+    """W_1 must be Hurwitz (eq. asv): a pole at 0 or on the imaginary axis is not stable."""
+    with pytest.raises(GainError, match="negative real parts") as e:
+        companion_beta(poles)
+    assert e.value.key == "gains.poles"

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from swarm.planning.dynamics import GainError, Integrator, companion, companion_beta, design_gains
+from swarm.planning.dynamics import (GainError, Integrator, companion, companion_beta, design_gains, gamma_u,
+                                     leader_closed_loop)
 from conftest import PAPER_OFF, PAPER_OFL
 
 
@@ -132,3 +133,44 @@ def test_poles_on_or_right_of_the_imaginary_axis_are_refused(poles):
     with pytest.raises(GainError, match="negative real parts") as e:
         companion_beta(poles)
     assert e.value.key == "gains.poles"
+
+
+# ----------------------------------------------------------------------------- the Appendix, as printed
+@pytest.mark.parametrize("poles", [[-1.0, -2.0], [-1.5, -1.5]])
+def test_gamma_u_and_c2_are_the_appendix_formulas(poles):
+    """gamma_u = 4 psi zeta ||beta|| ||M|| ||M^-1|| + gamma_m (Appendix, eq. up), W = M J M^-1:
+    distinct eigenvalues give psi = 1 and M the eigenvectors; a repeated pole (a Jordan block)
+    gives the Schur form (||M|| ||M^-1|| = 1) and psi = sqrt(6m + 3m (6m-1) ((6m-1) /
+    (|lambda_max(W)| e))^(6m-1)). Theorem 3's c2 >= n_l sigma gamma_u, sigma the largest
+    |sigma_ij| of Omega_ff^-1 Omega_fl, is the default c2. Typed from the paper."""
+    ag = Integrator.positions(2)
+    sigma = np.linalg.solve(PAPER_OFF, PAPER_OFL)
+    g = design_gains(ag, PAPER_OFF, sigma, poles=poles, decay=1.0, zeta=0.7, gamma_m=0.3)
+    lam, vec = np.linalg.eig(leader_closed_loop(g.beta, ag.A, g.L, ag.C))
+    if poles[0] != poles[1]:
+        psi, norms = 1.0, np.linalg.norm(vec, 2) * np.linalg.norm(np.linalg.inv(vec), 2)
+    else:
+        m = 2
+        psi = np.sqrt(6 * m + 3 * m * (6 * m - 1) * ((6 * m - 1) / (abs(lam.real.max()) * np.e)) ** (6 * m - 1))
+        norms = 1.0
+    expected = 4 * psi * 0.7 * np.linalg.norm(g.beta) * norms + 0.3
+    assert g.gamma_u == pytest.approx(expected, rel=1e-6)
+    assert g.c2 == pytest.approx(4 * np.abs(sigma).max() * expected, rel=1e-6)
+    assert gamma_u(g.beta, ag.A, g.L, ag.C, 0.7, 0.0)[0] == pytest.approx(expected - 0.3, rel=1e-6)
+    default = design_gains(ag, PAPER_OFF, sigma, poles=poles, decay=1.0, zeta=0.7)
+    assert default.gamma_u == pytest.approx(expected - 0.3, rel=1e-6)  # gamma_m defaults to 0
+
+
+def test_reported_margins_and_observer_poles_are_the_papers_lmis_at_the_returned_gains():
+    """The certificate printed by `swarm check`: the LMIs A^T H + H A - 2 C^T C < 0 and
+    A P + P A^T - 2 B B^T < 0 evaluated at the returned H and P, and the observer's poles
+    eig(A + L C), L = -H^-1 C^T, all in the left half-plane."""
+    ag = Integrator.positions(3)
+    A, B, C = ag.A, ag.B, ag.C
+    g = design_gains(ag, PAPER_OFF, np.linalg.solve(PAPER_OFF, PAPER_OFL), decay=1.0)
+    assert g.margins["A^T H + H A - 2 C^T C"] == pytest.approx(np.linalg.eigvalsh(A.T @ g.H + g.H @ A - 2 * C.T @ C).max(), rel=1e-9)
+    assert g.margins["A P + P A^T - 2 B B^T"] == pytest.approx(np.linalg.eigvalsh(A @ g.P + g.P @ A.T - 2 * B @ B.T).max(), rel=1e-9)
+    np.testing.assert_allclose(g.L, -np.linalg.solve(g.H, C.T))
+    poles = np.array(g.details["observer_poles"])
+    np.testing.assert_allclose(poles, np.sort(np.linalg.eigvals(A - np.linalg.solve(g.H, C.T) @ C).real), atol=1e-9)
+    assert poles.max() < 0

@@ -47,6 +47,10 @@ def test_narrow_slit_override_fails_with_the_slit_named(narrow):
     assert not narrow.success and not slit.passed and len(slit.blocked) > 0
     assert narrow.scenario.corridor.walls[0].openings[0].width == 10.0
     assert any(c.wall == "slit-wall" for c in narrow.wall_contacts)
+    # each contact's time is the physics step of its first touch (0.1 ms in the record), within the run
+    ts = np.array([c.t for c in narrow.wall_contacts])
+    sc = narrow.scenario
+    assert (ts > sc.t_start - sc.takeoff_time).all() and (ts <= sc.t_start + sc.duration).all() and (ts != np.round(ts)).any()
     assert "flat-slit" in narrow.summary() and "blocked for drones" in narrow.summary()
     with pytest.raises(KeyError, match="no opening 'nope'"):
         narrow.passage("nope")

@@ -580,25 +580,27 @@ def test_single_drone_references_are_consistent_derivatives(kind):
 
 # ----------------------------------------------------------------------------- contacts
 def test_contacts_are_recorded_once_per_pair_with_who_touched_what_and_when():
-    """The paper's world with drones 5 and 6 put on drone 2 (4 cm above it, 12 cm beside it),
-    and drone 0 inside the first wall near its side (far from every opening): each drone pair is
-    recorded once, lower index first, at the time of its first touch; the wall contact names the
-    drone, the wall and the wall's geom; stepping on while they still touch adds nothing."""
+    """The paper's world with drones 5 and 6 put on drone 0 (4 cm above it, 12 cm beside it),
+    drone 2 inside the first wall and drone 3 inside the second, near their side (far from every
+    opening): each drone pair is recorded once, lower index first, at the time of its first
+    touch; each wall contact names the drone, the wall and the wall's geom; stepping on while
+    they still touch adds nothing."""
     sc = swarm.load_scenario("paper")
     sim = SwarmSim(sc, visual=False)
-    wall = sc.corridor.walls[0]
+    wall, wall2 = sc.corridor.walls[:2]
     qp = sim.state.qp
-    p2 = sim.data.qpos[qp[2, :3]].copy()
-    sim.data.qpos[qp[5, :3]] = p2 + [0.0, 0.0, 0.04]
-    sim.data.qpos[qp[6, :3]] = p2 + [0.0, 0.12, 0.0]
-    sim.data.qpos[qp[0, :3]] = [wall.x, sc.corridor.width / 2 - 0.4, 0.3]
+    p0 = sim.data.qpos[qp[0, :3]].copy()
+    sim.data.qpos[qp[5, :3]] = p0 + [0.0, 0.0, 0.04]
+    sim.data.qpos[qp[6, :3]] = p0 + [0.0, 0.12, 0.0]
+    sim.data.qpos[qp[2, :3]] = [wall.x, sc.corridor.width / 2 - 0.4, 0.3]
+    sim.data.qpos[qp[3, :3]] = [wall2.x, -sc.corridor.width / 2 + 0.4, 0.3]
     mujoco.mj_forward(sim.model, sim.data)
     sim.step()
     t1 = sim.t
     for _ in range(3):
         sim.step()
-    assert sorted(sim.drone_contacts)[:2] == [(t1, 2, 5), (t1, 2, 6)]
+    assert sorted(sim.drone_contacts)[:2] == [(t1, 0, 5), (t1, 0, 6)]
     assert all(t == t1 and i < j for t, i, j in sim.drone_contacts) and len(set(sim.drone_contacts)) == len(sim.drone_contacts)
-    assert [(t, i, w) for t, i, w, _ in sim.contacts] == [(t1, 0, wall.name)]
-    g = sim.contacts[0][3]
-    assert sim.scene.wall_of_geom[mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, g)] == wall.name
+    assert sorted((t, i, w) for t, i, w, _ in sim.contacts) == [(t1, 2, wall.name), (t1, 3, wall2.name)]
+    for _, _, w, g in sim.contacts:
+        assert sim.scene.wall_of_geom[mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, g)] == w

@@ -45,6 +45,11 @@ def test_distances_clearance_and_tracking_at_measured_baselines(flight):
     # measured 2.2 cm max and 0.36 cm RMS: twice that
     assert flight.max_tracking_error < 0.045 and flight.rms_tracking_error < 0.008
     assert m["formation_error_final"] < 1e-6
+    # the log's ideal reference p* (world frame) is where the drones fly: within the tracking
+    # error at every sample of the maneuver (measured 2.2 cm, the max tracking error; twice that)
+    late = flight.log["t"] > flight.scenario.t_start
+    gap = np.linalg.norm(flight.log["pos"][late] - flight.log["ref_star"][late], axis=-1)
+    assert gap.max() < 0.045
 
 
 @pytest.mark.slow

@@ -269,6 +269,15 @@ def test_packet_loss_half_still_converges_planner_only():
     assert delayed.follower_error_final < 1e-2
 
 
+def test_measurement_noise_reaches_the_planner():
+    """noise = 0.01 (paper units, the sigma of y = C x + nu) moves the planner's agents' positions
+    off the noiseless run, by a little: measured 0.016, under 5 sigma."""
+    quiet = swarm.plan(swarm.load_scenario("paper", overrides={"duration": 3.0}))
+    noisy = swarm.plan(swarm.load_scenario("paper", overrides={"noise": 0.01, "duration": 3.0}))
+    gap = np.abs(noisy.states - quiet.states)[:, :, 0].max()
+    assert 1e-3 < gap < 0.05
+
+
 def test_comm_faults_do_not_move_the_noise_draws():
     """The losses have their own random stream: with noise on, switching them on changes only what
     the followers receive (the leaders, who receive nothing, fly the same)."""

@@ -10,10 +10,10 @@ import mujoco
 import numpy as np
 import pytest
 
+import swarm
 from swarm.world.drone import DroneModelError, load_drone
 from swarm.world.scene import build_scene
 from swarm.world.loop import SwarmSim, fly_single
-import swarm
 
 ROOT = Path(__file__).resolve().parent.parent
 F450 = ROOT / "assets" / "quadrotor.xml"
@@ -424,6 +424,13 @@ def test_body_rates_from_the_jerk_by_hand(yaw):
     np.testing.assert_allclose(tau, np.cross(w_body, J @ w_body), atol=1e-9)
 
 
+def _desired_rotation(zb):
+    """R_d by Mellinger & Kumar's construction: z_b given, x_b towards the yaw reference 0."""
+    yb = np.cross(zb, [1.0, 0, 0])
+    yb /= np.linalg.norm(yb)
+    return np.column_stack([np.cross(yb, zb), yb, zb])
+
+
 @pytest.mark.parametrize("direction", [(1.0, 0.0), (0.6, -0.8)])
 def test_tilt_limit_by_hand(direction):
     """A reference acceleration far beyond a 5 deg tilt limit: the commanded thrust axis is tilted
@@ -441,20 +448,11 @@ def test_tilt_limit_by_hand(direction):
     assert not tr.saturated[0]
     T, tau = _torque(drone, ctrl)
     zb = Rotation.from_rotvec(np.radians(5.0) * np.cross([0, 0, 1.0], d)).apply([0, 0, 1.0])
-    yb = np.cross(zb, [1.0, 0, 0])  # x_b towards the yaw reference 0 (Mellinger & Kumar)
-    yb /= np.linalg.norm(yb)
-    Rd = np.column_stack([np.cross(yb, zb), yb, zb])
+    Rd = _desired_rotation(zb)
     S = Rd.T - Rd  # R_d^T R - R^T R_d at R = I: skew, vee(S) = (S_21, S_02, S_10)
     e_R = 0.5 * np.array([S[2, 1], S[0, 2], S[1, 0]])
     np.testing.assert_allclose(tau, -tr.kR * e_R, atol=1e-9)
     np.testing.assert_allclose(T, drone.mass * 9.81, rtol=1e-9)  # |F| cos 5 deg on the level body
-
-
-def _level_rot_for(zb, yaw=0.0):
-    """R_d by Mellinger & Kumar's construction: z_b given, x_b towards the yaw reference."""
-    yb = np.cross(zb, [np.cos(yaw), np.sin(yaw), 0.0])
-    yb /= np.linalg.norm(yb)
-    return np.column_stack([np.cross(yb, zb), yb, zb])
 
 
 @pytest.mark.parametrize("direction", [(1.0, 0.0), (0.6, -0.8)])
@@ -472,7 +470,7 @@ def test_thrust_bound_holds_the_height_first_by_hand(direction):
     d = np.array([*direction, 0.0])
     tilt = np.arccos(9.81 / (drone.max_thrust / drone.mass))
     assert np.degrees(tilt) == pytest.approx(40.8, abs=0.1)
-    Rd = _level_rot_for(Rotation.from_rotvec(tilt * np.cross([0, 0, 1.0], d)).apply([0, 0, 1.0]))
+    Rd = _desired_rotation(Rotation.from_rotvec(tilt * np.cross([0, 0, 1.0], d)).apply([0, 0, 1.0]))
     z = np.zeros((1, 3))
     ref = Reference(pos=np.array([[0.0, 0.0, 2.0]]), vel=z, acc=(20.0 * d)[None], jerk=z, yaw=np.zeros(1))
     ctrl = tr(np.array([[0.0, 0.0, 2.0]]), z, Rd[None], z, ref)[0]

@@ -10,10 +10,15 @@ from swarm.planning.planner import LAWS, Planner, PlannerConfig, desired_positio
 from conftest import PAPER_NB, PAPER_R, PAPER_W
 
 
-def _loop(m, law, seed, t_end=14.0, dt=1e-3, c2=20.0, leaders_on_reference=False, switching="implicit"):
+def _paper_gains(m, c2=20.0):
+    """The paper's formation, an m-th order agent seeing its position, and the gains for them."""
     fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
     ag = Integrator.positions(m)
-    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=c2)
+    return fm, ag, design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=c2)
+
+
+def _loop(m, law, seed, t_end=14.0, dt=1e-3, c2=20.0, leaders_on_reference=False, switching="implicit"):
+    fm, ag, g = _paper_gains(m, c2)
     flat = np.array([[6, 0, -2], [0, 0, -2], [0, 6, -2], [0, -6, -2]], float)
     keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4]),  # from rest
             Keyframe(4.0, 0.7, rotation_from_rpy(20, 0, 30), np.array([1.0, 0.5, 0]), flat),
@@ -199,9 +204,7 @@ def test_fastest_mode_bounds_the_followers_block_form(m, law):
     beyond it, and one at it up to the leaders' own closed loop."""
     from swarm.planning.dynamics import leader_closed_loop
     from swarm.planning.planner import fastest_mode
-    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
-    ag = Integrator.positions(m)
-    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=20.0)
+    fm, ag, g = _paper_gains(m)
     A, B, C = ag.A, ag.B, ag.C
     nf = fm.omega_ff.shape[0]
     W = fm.omega_ff.T @ fm.omega_ff if law == "follower1" else np.eye(nf)
@@ -248,9 +251,7 @@ def test_planner_refuses_a_step_its_own_laws_fastest_mode_cannot_resolve(law):
     (follower1's is 4 to 11 times the Omega_bar laws' on the paper's formation): just above it
     the planner refuses with the numbers, just below it runs."""
     from swarm.planning.planner import fastest_mode
-    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
-    ag = Integrator.positions(3)
-    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=20.0)
+    fm, ag, g = _paper_gains(3)
     sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=3)
     x0 = np.zeros((7, 9))
     x0[:, :3] = PAPER_R

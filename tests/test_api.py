@@ -56,6 +56,20 @@ def test_narrow_slit_override_fails_with_the_slit_named(narrow):
         narrow.passage("nope")
 
 
+def test_a_formation_squeezed_onto_itself_reports_every_drone_pair_once():
+    """The paper's shape at 1.2 % of its size (7 cm between the nearest drones): every pair of the
+    7 drones touches at the first physics step. Each pair is one contact, lower index first, at
+    that step's time; the flight fails and its summary counts them."""
+    sc = swarm.load_scenario("paper", overrides={"world.length_scale": 0.012, "duration": 0.2})
+    res = swarm.fly(sc)
+    pairs = [(c.drone, c.other_drone) for c in res.drone_contacts]
+    assert sorted(pairs) == [(i, j) for i in range(7) for j in range(i + 1, 7)]
+    ts = {c.t for c in res.drone_contacts}
+    assert len(ts) == 1 and ts.pop() == pytest.approx(sc.t_start - sc.takeoff_time + sc.rates.physics_dt, abs=1e-9)
+    assert res.metrics["drone_contacts"] == 21 and not res.wall_contacts and not res.success
+    assert "contacts: 0 wall, 21 drone" in res.summary()
+
+
 @pytest.mark.slow
 def test_cli_set_gives_the_api_result(narrow, tmp_path, capsys):
     rc = main(["run", "--set", f"{SLIT_WIDTH}=10.0", "--out", str(tmp_path)])

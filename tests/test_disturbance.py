@@ -228,6 +228,12 @@ def test_half_a_rotor_lost_on_one_drone_is_survived_or_named():
     assert rec["survived"] or not res.success
     line = next(ln for ln in res.summary().splitlines() if "motor fault" in ln)
     assert "drone 3" in line and ("NOT survived" in line) == (not rec["survived"])
+    # saturation_fraction is the share of drone-steps with a rotor at its bound: counted here from
+    # the logged commands (one sample in 10 physics steps), drone 3 after its fault most of all
+    dm = load_drone(res.metrics["drone"])
+    at_bound = ((res.log["ctrl"] >= dm.ctrl_max - 1e-9) | (res.log["ctrl"] <= dm.ctrl_min + 1e-9)).any(axis=2)
+    assert at_bound[:, 3].mean() > 0.05 and not at_bound[res.log["t"] < 5.0, 3].any()
+    assert res.metrics["saturation_fraction"] == pytest.approx(at_bound.mean(), rel=0.1)  # measured: 1 %
 
 
 # ----------------------------------------------------------------------------- communication

@@ -123,6 +123,41 @@ def test_fused_and_stagewise_rk4_agree(law, switching):
     assert np.abs(out[0].switching).max() > 0  # the switching term was active
 
 
+@pytest.mark.parametrize("law", LAWS)
+def test_fused_explicit_step_is_the_stagewise_rk4_written_out(law):
+    """The fused explicit step's dense maps (its stage sgn arguments a2..a4 and the step itself)
+    against the stage-wise RK4 through the planner's right-hand side, at a random state,
+    references and noise of 1, with each stage's sigma an arbitrary value in [-1, 1] (the maps
+    are affine in all of them). A coefficient slip such as h^3/5 for h^3/4 in a4's noise term
+    moves a4 by about 1e-6 of itself here, and only near a switching in a flight."""
+    fm, ag, g = _paper_gains(3)
+    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=3)
+    rng = np.random.default_rng(5)
+    h = 0.01
+    pl = Planner(fm, ag, g, sch, rng.normal(size=(7, 9)), PlannerConfig(law=law, dt=h, switching="explicit"))
+    fu, nl, nf, S = pl._fused, pl.nl, pl.nf, 3 * pl.nf
+    s = rng.normal(size=pl.s.size)
+    rho = rng.normal(size=(3, nl, 3))              # at t, t + h/2, t + h
+    nu = rng.normal(size=(1, pl.n, ag.C.shape[0]))  # held over the step
+    sig = rng.uniform(-1, 1, size=(4, nf, 3))
+    fu.precompute(rho, nu)
+    k1, _, a1 = pl._rhs(s, rho[0], nu[0], sig[0])
+    k2, _, a2 = pl._rhs(s + h / 2 * k1, rho[1], nu[0], sig[1])
+    k3, _, a3 = pl._rhs(s + h / 2 * k2, rho[1], nu[0], sig[2])
+    k4, _, a4 = pl._rhs(s + h * k3, rho[2], nu[0], sig[3])
+    s1 = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    # the fused maps: a_j = Tb_j s + x_j + sum_i C_ji sigma_i, s+ = [Phi | Lam] [s; sigma] + G_k
+    Tb, sg = fu.Tb.reshape(4, S, -1), sig.reshape(4, S)
+    fused = [Tb[0] @ s,
+             Tb[1] @ s + fu.x2[0] + fu.C21 @ sg[0],
+             Tb[2] @ s + fu.x3[0] + fu.C31 @ sg[0] + fu.C32 @ sg[1],
+             Tb[3] @ s + fu.x4[0] + fu.C41 @ sg[0] + fu.C42 @ sg[1] + fu.C43 @ sg[2]]
+    for a_f, a_s in zip(fused, (a1, a2, a3, a4)):
+        np.testing.assert_allclose(a_f, a_s.ravel(), rtol=1e-10, atol=1e-10 * np.abs(a_s).max())
+    np.testing.assert_allclose(fu.Big @ np.concatenate([s, sg.ravel()]) + fu.Gk[0], s1, rtol=1e-10,
+                               atol=1e-10 * np.abs(s1).max())
+
+
 def test_boundary_layer_saturates_v_over_phi():
     """switching = "boundary": sat(v / phi) in both paths; phi is refused with another scheme."""
     fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)

@@ -95,6 +95,39 @@ def test_linear_cost_sparse_coupling():
     assert np.all(ratio < 1.3), ratio  # a dense map would grow 4x per agent from 100 to 400
 
 
+@pytest.mark.parametrize("law", LAWS)
+def test_sparse_sigma_response_is_the_one_follower_at_a_time_probe(law, monkeypatch):
+    """The sparse path's Lam (sigma -> state after one RK4 step) and Gam (sigma -> v of that
+    state) probe several followers at once, those whose four-hop coupling neighbourhoods are
+    disjoint. On a 40-agent lattice (fewer probes than followers, so probes are shared) they
+    equal the maps probed one follower and one axis at a time, with no colouring."""
+    from swarm.planning.lattice import lattice_formation
+    from swarm.planning.planner import _SigmaResponse
+    r, nb, leaders, w = lattice_formation(40, seed=1)
+    fm = follower_matrix(r, nb, leaders, weights=w)
+    ag = Integrator.positions(2)
+    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, c2=1.0, law=law)
+    keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), r[list(fm.leaders)])]
+    pl = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 2), np.hstack([r, np.zeros_like(r)]),
+                 PlannerConfig(law=law, dt=1e-3, fused=False))
+    probes = []
+    rk4 = Planner._rk4
+    monkeypatch.setattr(Planner, "_rk4", lambda self, *a, **k: probes.append(1) or rk4(self, *a, **k))
+    resp = _SigmaResponse(pl)
+    monkeypatch.undo()
+    N, nf = pl.s.size, pl.nf
+    assert len(probes) < 3 * nf  # followers share probes
+    lam, gam = np.zeros((N, 3 * nf)), np.zeros((3 * nf, 3 * nf))
+    for col in range(3 * nf):
+        sig = np.zeros(3 * nf)
+        sig[col] = 1.0
+        ds = pl._rk4(np.zeros(N), np.zeros((3, pl.nl, 3)), np.zeros((pl.n, 3)), sig.reshape(nf, 3))[0]
+        lam[:, col], gam[:, col] = ds, pl._sliding(ds).ravel()
+    np.testing.assert_allclose(resp.lam.toarray(), lam, rtol=1e-12, atol=1e-15 * np.abs(lam).max())
+    np.testing.assert_allclose(resp.gam.toarray(), gam, rtol=1e-12, atol=1e-15 * np.abs(gam).max())
+    np.testing.assert_array_equal(resp.diag, np.diag(gam))
+
+
 @pytest.mark.parametrize("switching", ["implicit", "explicit"])
 @pytest.mark.parametrize("law", LAWS)
 def test_fused_and_stagewise_rk4_agree(law, switching):

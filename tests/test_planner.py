@@ -303,6 +303,16 @@ def test_greedy_colouring_is_proper_on_graphs_that_need_many_colours():
         assert (colour >= 0).all()
         assert not (off & (colour[:, None] == colour[None, :])).any()
     assert len(set(_greedy_colouring(sp.csr_matrix(np.ones((5, 5), bool))).tolist())) == 5
+    # and few: the colours are 0..k-1 with k at most the largest degree + 1 (the greedy bound; each
+    # colour is three probes): a path alternates two, a graph with no edges has one
+    for g in graphs:
+        g = g | g.T
+        colour = _greedy_colouring(sp.csr_matrix(g | np.eye(len(g), dtype=bool)))
+        k = colour.max() + 1
+        assert set(colour.tolist()) == set(range(k)) and k <= (g & ~np.eye(len(g), dtype=bool)).sum(1).max() + 1
+    path = np.eye(6, dtype=bool) | np.eye(6, k=1, dtype=bool) | np.eye(6, k=-1, dtype=bool)
+    assert _greedy_colouring(sp.csr_matrix(path)).tolist() == [0, 1, 0, 1, 0, 1]
+    assert _greedy_colouring(sp.identity(4, format="csr")).tolist() == [0, 0, 0, 0]
 
 
 def test_desired_positions_default_to_the_positions_alone():

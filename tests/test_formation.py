@@ -162,6 +162,7 @@ def test_rigid_motion_and_scale_of_the_nominal_leave_omega_f_unchanged(f, angle,
     (PAPER_R, {4: [0, 1, 2, 9], 5: [0, 2, 3], 6: [2, 3, 5]}, [0, 1, 2, 3], r"unknown agent index 9"),
     (PAPER_R, {4: [0, 1, 2, 3], 5: [0, 2, 3]}, [0, 1, 2, 3], r"follower 6 has no neighbours"),
     (PAPER_R, {3: [0, 1, 2], 4: [0, 1, 2, 3], 5: [0, 2, 3], 6: [2, 3, 5]}, [0, 1, 2], r"3 leaders \[0, 1, 2\], but 4 are needed"),
+    (PAPER_R[:4], {}, [0, 1, 2, 3], r"every agent is a leader \(\[0, 1, 2, 3\]\); a formation needs at least one follower"),
     (np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0], [0, 1, 0], [0, 0, 1]], float),
      {4: [0, 1, 2, 3], 5: [0, 1, 2, 3]}, [0, 1, 2, 3], r"leaders \[0, 1, 2, 3\] do not affinely span R\^3 \(they are colinear\)"),
 ])

@@ -168,6 +168,9 @@ def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
         raise FormationError(f"leaders {lead} do not affinely span R^{d} (they are "
                              f"{'colinear' if span == 1 else 'coplanar'}); choose leaders that do")
     follow = [k for k in range(n) if k not in lead]
+    if not follow:
+        raise FormationError(f"leaders: every agent is a leader ({lead}); a formation needs at least one "
+                             f"follower")
     nb_map = {_check_index(k, "neighbors"): v for k, v in neighbors.items()}
     for i in nb_map:
         if i in lead:

@@ -197,8 +197,9 @@ def main(argv=None) -> int:
     import swarm
     assert Path(swarm.__file__).resolve().is_relative_to(mutants), swarm.__file__
     from mutmut.mutation.trampoline import set_mutant_under_test
-    swarm.fly(swarm.load_scenario("paper", overrides={"duration": 1.0}))  # warm-up: kernels compiled before the fork
-    swarm.plan(swarm.load_scenario("paper"))
+    if not a.jit_off:  # warm-up: the kernels compiled before the fork
+        swarm.fly(swarm.load_scenario("paper", overrides={"duration": 1.0}))
+        swarm.plan(swarm.load_scenario("paper"))
     if Path("/proc/self/task").exists() and len(os.listdir("/proc/self/task")) > 1:
         print("warning: threads exist before the fork; a child may hang", file=sys.stderr)
 

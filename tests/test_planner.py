@@ -126,6 +126,7 @@ def test_sparse_sigma_response_is_the_one_follower_at_a_time_probe(law, monkeypa
     np.testing.assert_allclose(resp.lam.toarray(), lam, rtol=1e-12, atol=1e-15 * np.abs(lam).max())
     np.testing.assert_allclose(resp.gam.toarray(), gam, rtol=1e-12, atol=1e-15 * np.abs(gam).max())
     np.testing.assert_array_equal(resp.diag, np.diag(gam))
+    assert resp.lam.nnz == np.count_nonzero(lam) and resp.gam.nnz == np.count_nonzero(gam)  # no stored zeros
 
 
 @pytest.mark.parametrize("switching", ["implicit", "explicit"])

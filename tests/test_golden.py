@@ -202,6 +202,17 @@ def test_physical_hole_is_the_declared_one(name):
     assert inside.any() and (~inside).any()
     assert hit[~inside].all(), f"{(~inside & ~hit).sum()} points outside the openings are open"
     assert not hit[inside].any(), f"{(inside & hit).sum()} points inside the openings are blocked"
+    # and the pieces fill exactly the corridor's cross-section and the wall's thickness, no more
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for g in (g for g in range(m.ngeom) if m.geom(g).name.startswith("wall:w:")):
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:  # a prism: its vertices
+            k = m.geom_dataid[g]
+            v = m.mesh_vert[m.mesh_vertadr[k]:m.mesh_vertadr[k] + m.mesh_vertnum[k]]
+        else:  # a box: its corners
+            v = np.array(np.meshgrid(*[[-h, h] for h in m.geom_size[g]])).reshape(3, -1).T
+        pts3 = d.geom_xpos[g] + v @ d.geom_xmat[g].reshape(3, 3).T
+        lo, hi = np.minimum(lo, pts3.min(0)), np.maximum(hi, pts3.max(0))
+    np.testing.assert_allclose(np.r_[lo, hi], [-0.15, -10.0, 0.0, 0.15, 10.0, 11.0], atol=1e-6)
 
 
 def _edges(poly):

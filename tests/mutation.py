@@ -1,7 +1,7 @@
 """Run mutmut's mutants of one module, fast (docs/mutation.md, "The driver").
 
     python tests/mutation.py swarm/planning/planner.py --tests tests/test_planner.py ... \
-        [--functions fastest_mode,_SigmaResponse] [--every 4] [--budget 25] [--out FILE]
+        [--functions fastest_mode,_SigmaResponse] [--every 4] [--budget 25] [--survivors-of FILE] [--out FILE]
 
 mutmut (3.10) only generates the mutants; this driver runs them, for three reasons a plain
 `NUMBA_DISABLE_JIT=1 mutmut run` is slow here:
@@ -173,6 +173,7 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=int, default=1, help="run every k-th mutant of each function")
     ap.add_argument("--budget", type=float, default=0, help="stop a mutant's tests after this many seconds of them (0: all)")
     ap.add_argument("--timeout", type=float, default=600, help="seconds before a mutant counts as a timeout")
+    ap.add_argument("--survivors-of", help="a result file of an earlier run: run only its survivors again")
     ap.add_argument("--jit-off", action="store_true", help="run the kernels as Python (their mutants too)")
     ap.add_argument("--work", default="/tmp/swarm-mutation", help="scratch copy of the repository")
     ap.add_argument("--out", default="mutation-results.jsonl")
@@ -224,6 +225,10 @@ def main(argv=None) -> int:
     wanted = [w for w in a.functions.split(",") if w]
     todo = [m for m in _mutants(mutated)
             if not wanted or any(re.search(rf"(^x_|ǁ){re.escape(w)}(ǁ|$)", m[1]) for w in wanted)]
+    if a.survivors_of:
+        rows = [json.loads(line) for line in Path(a.survivors_of).read_text().splitlines() if line.strip()]
+        again = {r["mutant"] for r in rows if r["status"] == "survived" and r["module"] == a.module}
+        todo = [t for t in todo if t[0] in again]
     seen = {}
     with out.open("a") as f:
         for name, func, message_only in todo:

@@ -213,6 +213,11 @@ def test_physical_hole_is_the_declared_one(name):
         pts3 = d.geom_xpos[g] + v @ d.geom_xmat[g].reshape(3, 3).T
         lo, hi = np.minimum(lo, pts3.min(0)), np.maximum(hi, pts3.max(0))
     np.testing.assert_allclose(np.r_[lo, hi], [-0.15, -10.0, 0.0, 0.15, 10.0, 11.0], atol=1e-6)
+    # the openings' frames (drawn on the outline, outside the collision group the rays see)
+    # collide with nothing: a drone brushing an opening's edge meets the wall, not its frame
+    frames = [g for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE and m.geom_group[g] == 1]
+    assert len(frames) == 4 * len(ops)
+    assert all(m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0 for g in frames)
 
 
 def _edges(poly):

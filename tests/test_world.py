@@ -171,6 +171,21 @@ def test_visual_geoms_that_carry_mass_are_kept(tmp_path, hull_mass):
     assert light.ngeom < full.ngeom
 
 
+def test_a_geom_that_only_others_collide_with_is_not_visual(tmp_path):
+    """contype = 0 with conaffinity = 1 still collides (with the walls, whose contype is 1):
+    visual=False keeps such a geom; only contype = conaffinity = 0 marks a visual geom."""
+    import mujoco
+    text = F450.read_text().replace('name="hull" class="collision"', 'name="hull" class="collision" contype="0"')
+    assert 'contype="0"' in text
+    passive = tmp_path / "passive_hull.xml"
+    passive.write_text(text)
+    pos = np.array([[0.0, 0.0, 1.0]])
+    bare = build_scene(None, passive, pos, visual=False).model
+    hull = [g for g in range(bare.ngeom) if bare.geom(g).name.endswith("hull")]
+    assert len(hull) == 1 and bare.geom_contype[hull[0]] == 0 and bare.geom_conaffinity[hull[0]] == 1
+    assert bare.ngeom == build_scene(None, F450, pos, visual=False).model.ngeom
+
+
 # ----------------------------------------------------------------------------- unnamed elements
 def test_unnamed_fixture_really_has_no_names():
     m = mujoco.MjModel.from_xml_path(str(UNNAMED))

@@ -511,6 +511,23 @@ def test_a_climb_beyond_full_thrust_does_not_tilt():
     np.testing.assert_allclose(T, drone.max_thrust, rtol=1e-9)
 
 
+def test_a_drop_faster_than_free_fall_keeps_a_tenth_of_the_weight():
+    """Asked to accelerate downwards at 2 g (sideways too), the tracker keeps a tenth of the
+    weight as thrust, level: the thrust direction stays defined and the drone falls no faster
+    than the rotors allow. The commanded and the true velocity equal a descending reference
+    (the velocity error is the difference of the two)."""
+    from swarm.world.tracker import Reference, Tracker
+    drone = load_drone(CF2)
+    tr = Tracker(drone, 1)
+    z = np.zeros((1, 3))
+    v = np.array([[1.0, 0.5, -3.0]])
+    p = np.array([[0.0, 0.0, 2.0]])
+    ref = Reference(pos=p, vel=v, acc=np.array([[0.0, 0.0, -2 * 9.81]]), jerk=z, yaw=np.zeros(1))
+    T, tau = _torque(drone, tr(p, v, np.eye(3)[None], z, ref)[0])
+    np.testing.assert_allclose(tau, 0.0, atol=1e-12)
+    np.testing.assert_allclose(T, 0.1 * drone.mass * 9.81, rtol=1e-6)
+
+
 def test_a_yaw_demand_beyond_the_rotors_gets_what_is_left_and_is_flagged():
     """The F450 at hover, yawed by psi from its reference: Lee et al.'s law asks for
     tau_z = -k_R sin(psi). At psi = 0.01 the rotors can give it (not saturated); at 0.03 they

@@ -304,6 +304,7 @@ def test_where_gauss_seidel_gives_up_the_exact_pivoting_flies_the_same(law, monk
         out.append(pl.simulate(1.0, log_every=10))
     assert len(solves) > 0 and pl.relay_unconverged == 0  # the stage-wise path fell back to pivoting
     np.testing.assert_allclose(out[0].states, out[1].states, atol=1e-9)
+    np.testing.assert_allclose(out[0].inputs, out[1].inputs, atol=1e-7)
     np.testing.assert_allclose(out[0].switching, out[1].switching, atol=1e-7)
 
 

@@ -439,6 +439,34 @@ def test_body_rates_from_the_jerk_by_hand(yaw):
     np.testing.assert_allclose(tau, np.cross(w_body, J @ w_body), atol=1e-9)
 
 
+@pytest.mark.parametrize("yaw", [0.7, -2.0])
+def test_body_rates_from_the_jerk_at_a_tilted_yawed_attitude(yaw):
+    """On a reference accelerating sideways and up (the thrust axis tilted about 15 deg) with a
+    3-D jerk j, yawed by psi: the thrust axis z_b = t / |t|, t = a + g e3, turns at
+    z_b' = (t(h) - t(-h)) / 2h by central differences of t(s) = a + j s + g e3 (no formula of
+    the code's), so p = -z_b' . y_b and q = z_b' . x_b in R_d = [x_b, y_b, z_b] (y_b along
+    z_b x (cos psi, sin psi, 0)); the tracker's yaw rate feed-forward is 0. A drone at R_d spinning
+    at (p, q, 0) gets no feedback torque: tau = w x (J w)."""
+    from swarm.world.tracker import Reference, Tracker
+    drone = load_drone(F450)
+    tr = Tracker(drone, 1)
+    a, j = np.array([2.0, -1.5, 1.0]), np.array([0.6, -0.4, 0.8])
+    unit = lambda v: v / np.linalg.norm(v)
+    zb = unit(a + [0, 0, 9.81])
+    yb = unit(np.cross(zb, [np.cos(yaw), np.sin(yaw), 0.0]))
+    R = np.column_stack([np.cross(yb, zb), yb, zb])
+    eps = 1e-4
+    zdot = (unit(a + eps * j + [0, 0, 9.81]) - unit(a - eps * j + [0, 0, 9.81])) / (2 * eps)
+    w = np.array([-zdot @ yb, zdot @ R[:, 0], 0.0])
+    p, v = np.array([[1.0, 0.0, 2.0]]), np.array([[0.5, 0.2, 0.1]])
+    ref = Reference(pos=p, vel=v, acc=a[None], jerk=j[None], yaw=np.array([yaw]))
+    ctrl = tr(p, v, R[None], w[None], ref)[0]
+    assert not tr.saturated[0] and np.degrees(np.arccos(zb[2])) > 10
+    _, tau = _torque(drone, ctrl)
+    J = np.asarray(drone.inertia_tensor)
+    np.testing.assert_allclose(tau, np.cross(w, J @ w), atol=1e-7)
+
+
 def _desired_rotation(zb):
     """R_d by Mellinger & Kumar's construction: z_b given, x_b towards the yaw reference 0."""
     yb = np.cross(zb, [1.0, 0, 0])

@@ -129,6 +129,29 @@ def test_sparse_sigma_response_is_the_one_follower_at_a_time_probe(law, monkeypa
     assert resp.lam.nnz == np.count_nonzero(lam) and resp.gam.nnz == np.count_nonzero(gam)  # no stored zeros
 
 
+def _fused_then_stagewise(law, **config):
+    """The paper's formation (m = 3) from a random state through a turn and a shrink for 1 s,
+    noise on: the run of the fused dense path, then of the stage-wise one."""
+    fm, ag, g = _paper_gains(3)
+    keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4]),
+            Keyframe(2.0, 0.8, rotation_from_rpy(10, 0, 20), np.array([1.0, 0, 0]), PAPER_R[:4] * 0.9)]
+    sch = Schedule(keys, [0, 0, 0], smoothness=3)
+    x0 = np.random.default_rng(3).normal(size=(7, 9))
+    out = []
+    for fused in (True, False):
+        cfg = PlannerConfig(law=law, dt=2e-3, noise_sigma=0.01, fused=fused, **config)
+        pl = Planner(fm, ag, g, sch, x0, cfg, rng=np.random.default_rng(9))
+        assert (pl._fused is not None) == fused
+        out.append(pl.simulate(1.0, log_every=10))
+    return out, pl
+
+
+def _assert_same_run(a, b):
+    np.testing.assert_allclose(a.states, b.states, atol=1e-9)
+    np.testing.assert_allclose(a.inputs, b.inputs, atol=1e-7)
+    np.testing.assert_allclose(a.switching, b.switching, atol=1e-7)
+
+
 @pytest.mark.parametrize("switching", ["implicit", "explicit"])
 @pytest.mark.parametrize("law", LAWS)
 def test_fused_and_stagewise_rk4_agree(law, switching):
@@ -138,23 +161,25 @@ def test_fused_and_stagewise_rk4_agree(law, switching):
     (With a thin boundary layer the sampled loop chatters chaotically inside it, so rounding-level
     differences grow; with the exact sgn both paths are piecewise linear and agree to rounding.)
     """
-    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
-    ag = Integrator.positions(3)
-    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=20.0)
-    keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4]),
-            Keyframe(2.0, 0.8, rotation_from_rpy(10, 0, 20), np.array([1.0, 0, 0]), PAPER_R[:4] * 0.9)]
-    sch = Schedule(keys, [0, 0, 0], smoothness=3)
-    x0 = np.random.default_rng(3).normal(size=(7, 9))
-    out = []
-    for fused in (True, False):
-        cfg = PlannerConfig(law=law, dt=2e-3, noise_sigma=0.01, fused=fused, switching=switching)
-        pl = Planner(fm, ag, g, sch, x0, cfg, rng=np.random.default_rng(9))
-        assert (pl._fused is not None) == fused
-        out.append(pl.simulate(1.0, log_every=10))
-    np.testing.assert_allclose(out[0].states, out[1].states, atol=1e-9)
-    np.testing.assert_allclose(out[0].inputs, out[1].inputs, atol=1e-7)
-    np.testing.assert_allclose(out[0].switching, out[1].switching, atol=1e-7)
+    out, _ = _fused_then_stagewise(law, switching=switching)
+    _assert_same_run(*out)
     assert np.abs(out[0].switching).max() > 0  # the switching term was active
+
+
+@pytest.mark.parametrize("law", ["follower1", "followerr"])
+def test_where_gauss_seidel_gives_up_the_exact_pivoting_flies_the_same(law, monkeypatch):
+    """relay_max_sweeps = 1: on the stage-wise path Gauss-Seidel gives up on the steps that need
+    more sweeps and block principal pivoting solves the relay problem; the run is then the fused
+    dense path's, which solves it exactly every step."""
+    import scipy.sparse as sp
+    import swarm.planning.planner as planner_mod
+    solves = []  # the stage-wise path's (its Gamma is sparse; the fused path's is dense)
+    exact = planner_mod.relay_solve
+    monkeypatch.setattr(planner_mod, "relay_solve",
+                        lambda gam, *a, **k: (sp.issparse(gam) and solves.append(1)) or exact(gam, *a, **k))
+    (fused, stagewise), pl = _fused_then_stagewise(law, relay_max_sweeps=1)
+    assert len(solves) > 0 and pl.relay_unconverged == 0  # the stage-wise path fell back to pivoting
+    _assert_same_run(fused, stagewise)
 
 
 @pytest.mark.parametrize("law", LAWS)

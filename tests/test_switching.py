@@ -281,33 +281,6 @@ def test_paper_corridor_flies_at_every_order_and_law(law, m):
     assert mt["formation_error_final"] < 1e-2
 
 
-@pytest.mark.parametrize("law", ["follower1", "followerr"])
-def test_where_gauss_seidel_gives_up_the_exact_pivoting_flies_the_same(law, monkeypatch):
-    """relay_max_sweeps = 1: on the stage-wise path Gauss-Seidel gives up on the steps that need
-    more sweeps and block principal pivoting solves the relay problem; the run is then the fused
-    dense path's, which solves it exactly every step (the paper's formation, 1 s, noise on)."""
-    import swarm.planning.planner as planner_mod
-    fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
-    ag = Integrator.positions(3)
-    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=20.0)
-    keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4]),
-            Keyframe(2.0, 0.8, rotation_from_rpy(10, 0, 20), np.array([1.0, 0, 0]), PAPER_R[:4] * 0.9)]
-    x0 = np.random.default_rng(3).normal(size=(7, 9))
-    solves = []
-    exact = planner_mod.relay_solve
-    monkeypatch.setattr(planner_mod, "relay_solve", lambda *a, **k: solves.append(1) or exact(*a, **k))
-    out = []
-    for fused in (True, False):
-        cfg = PlannerConfig(law=law, dt=2e-3, noise_sigma=0.01, fused=fused, relay_max_sweeps=1)
-        pl = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], smoothness=3), x0, cfg, rng=np.random.default_rng(9))
-        solves.clear()
-        out.append(pl.simulate(1.0, log_every=10))
-    assert len(solves) > 0 and pl.relay_unconverged == 0  # the stage-wise path fell back to pivoting
-    np.testing.assert_allclose(out[0].states, out[1].states, atol=1e-9)
-    np.testing.assert_allclose(out[0].inputs, out[1].inputs, atol=1e-7)
-    np.testing.assert_allclose(out[0].switching, out[1].switching, atol=1e-7)
-
-
 def test_gauss_seidel_settles_the_relay_problem_on_the_sparse_path():
     """Under Omega_bar each follower's Gamma block is its own 3 x 3, so projected Gauss-Seidel
     solves the relay problem every step and block principal pivoting is never needed (a

@@ -443,8 +443,8 @@ def test_body_rates_from_the_jerk_by_hand(yaw):
 def test_body_rates_from_the_jerk_at_a_tilted_yawed_attitude(yaw):
     """On a reference accelerating sideways and up (the thrust axis tilted about 15 deg) with a
     3-D jerk j, yawed by psi: the thrust axis z_b = t / |t|, t = a + g e3, turns at
-    z_b' = (t(h) - t(-h)) / 2h by central differences of t(s) = a + j s + g e3 (no formula of
-    the code's), so p = -z_b' . y_b and q = z_b' . x_b in R_d = [x_b, y_b, z_b] (y_b along
+    z_b' = (z_b(h) - z_b(-h)) / 2h by central differences along t(s) = a + j s + g e3 (no formula
+    of the code's), so p = -z_b' . y_b and q = z_b' . x_b in R_d = [x_b, y_b, z_b] (y_b along
     z_b x (cos psi, sin psi, 0)); the tracker's yaw rate feed-forward is 0. A drone at R_d spinning
     at (p, q, 0) gets no feedback torque: tau = w x (J w)."""
     from swarm.world.tracker import Reference, Tracker
@@ -453,11 +453,10 @@ def test_body_rates_from_the_jerk_at_a_tilted_yawed_attitude(yaw):
     a, j = np.array([2.0, -1.5, 1.0]), np.array([0.6, -0.4, 0.8])
     unit = lambda v: v / np.linalg.norm(v)
     zb = unit(a + [0, 0, 9.81])
-    yb = unit(np.cross(zb, [np.cos(yaw), np.sin(yaw), 0.0]))
-    R = np.column_stack([np.cross(yb, zb), yb, zb])
+    R = _desired_rotation(zb, yaw)
     eps = 1e-4
     zdot = (unit(a + eps * j + [0, 0, 9.81]) - unit(a - eps * j + [0, 0, 9.81])) / (2 * eps)
-    w = np.array([-zdot @ yb, zdot @ R[:, 0], 0.0])
+    w = np.array([-zdot @ R[:, 1], zdot @ R[:, 0], 0.0])
     p, v = np.array([[1.0, 0.0, 2.0]]), np.array([[0.5, 0.2, 0.1]])
     ref = Reference(pos=p, vel=v, acc=a[None], jerk=j[None], yaw=np.array([yaw]))
     ctrl = tr(p, v, R[None], w[None], ref)[0]
@@ -467,9 +466,9 @@ def test_body_rates_from_the_jerk_at_a_tilted_yawed_attitude(yaw):
     np.testing.assert_allclose(tau, np.cross(w, J @ w), atol=1e-7)
 
 
-def _desired_rotation(zb):
-    """R_d by Mellinger & Kumar's construction: z_b given, x_b towards the yaw reference 0."""
-    yb = np.cross(zb, [1.0, 0, 0])
+def _desired_rotation(zb, yaw=0.0):
+    """R_d by Mellinger & Kumar's construction: z_b given, x_b towards the yaw reference."""
+    yb = np.cross(zb, [np.cos(yaw), np.sin(yaw), 0.0])
     yb /= np.linalg.norm(yb)
     return np.column_stack([np.cross(yb, zb), yb, zb])
 

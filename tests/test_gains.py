@@ -37,6 +37,46 @@ def test_unobservable_output_is_refused():
         design_gains(ag, PAPER_OFF, np.linalg.solve(PAPER_OFF, PAPER_OFL))
 
 
+def test_defaults_are_the_documented_ones_and_a_scenarios(tmp_path):
+    """design_gains without options: W_1's poles -1.5, -2, -2.5 rad/s, decay 1 /s, zeta 1,
+    gamma_m 0, c1 1.2 times its bound; the same gains as with each passed explicitly. A scenario
+    without ``gains.decay`` gets the same decay (H and P depend on A, B, C and the decay only)."""
+    from pathlib import Path
+    from swarm.api import load_scenario
+    from swarm.build import make_gains
+    ag = Integrator.positions(3)
+    sigma = np.linalg.solve(PAPER_OFF, PAPER_OFL)
+    g = design_gains(ag, PAPER_OFF, sigma)
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(companion(g.beta)).real), [-2.5, -2.0, -1.5], atol=1e-9)
+    assert (g.details["decay"], g.details["zeta"], g.details["gamma_m"]) == (1.0, 1.0, 0.0)
+    assert g.c1 == pytest.approx(1.2 * g.details["c1_bound"], rel=1e-12)
+    explicit = design_gains(ag, PAPER_OFF, sigma, poles=[-1.5, -2.0, -2.5], decay=1.0, zeta=1.0, gamma_m=0.0,
+                            c1=1.2 * g.details["c1_bound"])
+    for a, b in ((g.H, explicit.H), (g.P, explicit.P), (g.beta, explicit.beta)):
+        np.testing.assert_allclose(a, b, rtol=1e-9)
+    assert (g.c2, g.gamma_u) == (explicit.c2, explicit.gamma_u)
+    text = (Path(__file__).resolve().parent.parent / "assets" / "scenarios" / "paper.toml").read_text()
+    lines = [ln for ln in text.splitlines() if not ln.startswith("decay =")]
+    assert len(lines) == len(text.splitlines()) - 1
+    (tmp_path / "no_decay.toml").write_text("\n".join(lines))
+    sc = load_scenario(tmp_path / "no_decay.toml", overrides={"dynamics": {"order": 3}})
+    assert sc.agent.m == 3 and sc.gains.decay == 1.0
+    np.testing.assert_allclose(make_gains(sc).H, g.H, rtol=1e-9)
+
+
+def test_a_solver_failure_names_the_lmi_and_the_setting(monkeypatch):
+    """Clarabel failing (not infeasibility: a numerical breakdown) is a GainError that names the
+    LMI and the scenario key to change, like every gain error, not cvxpy's traceback."""
+    import cvxpy as cp
+
+    def fail(self, *args, **kwargs):
+        raise cp.error.SolverError("numerical trouble")
+    monkeypatch.setattr(cp.Problem, "solve", fail)
+    with pytest.raises(GainError, match=r"^LMI A\^T H \+ H A - 2 C\^T C < 0: solver failed \(numerical trouble\)$") as exc:
+        design_gains(Integrator.positions(2), PAPER_OFF, np.linalg.solve(PAPER_OFF, PAPER_OFL))
+    assert exc.value.key == "gains.decay"
+
+
 def test_overrides_are_reported_against_bounds():
     g = design_gains(Integrator.positions(2), PAPER_OFF, np.linalg.solve(PAPER_OFF, PAPER_OFL), c1=3.0, c2=10.0)
     assert g.c1 == 3.0 and g.c2 == 10.0 and g.details["c2_bound"] > 0
@@ -132,6 +172,12 @@ def test_poles_on_or_right_of_the_imaginary_axis_are_refused(poles):
     """W_1 must be Hurwitz (eq. asv): a pole at 0 or on the imaginary axis is not stable."""
     with pytest.raises(GainError, match="negative real parts") as e:
         companion_beta(poles)
+    assert e.value.key == "gains.poles"
+
+
+def test_as_many_poles_as_the_order_are_needed():
+    with pytest.raises(GainError, match=r"^need 3 poles for order m = 3, got 2$") as e:
+        design_gains(Integrator.positions(3), PAPER_OFF, np.linalg.solve(PAPER_OFF, PAPER_OFL), poles=[-1.0, -2.0])
     assert e.value.key == "gains.poles"
 
 

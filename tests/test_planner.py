@@ -238,6 +238,29 @@ def test_boundary_layer_saturates_v_over_phi():
         Planner(fm, ag, g, sch, x0, PlannerConfig(switching="smooth"))
 
 
+def test_planner_input_errors_name_the_choices_and_the_shape():
+    """A Python caller's slips: an unknown law names the laws; a wrong x0 names the shape wanted."""
+    fm, ag, g = _paper_gains(3)
+    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=3)
+    x0 = np.zeros((7, 9))
+    with pytest.raises(ValueError, match=r"unknown follower law 'follower2'; choose one of " + ", ".join(LAWS) + "$"):
+        Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower2"))
+    with pytest.raises(ValueError, match=r"^x0 must have shape \(7, 9\), got \(7, 6\)$"):
+        Planner(fm, ag, g, sch, x0[:, :6])
+
+
+def test_a_noisy_planner_without_a_generator_is_seeded():
+    """Without ``rng`` the measurement noise comes from a generator seeded 0: two planners give
+    the same noisy run (determinism), and the noise is really there (not the noise-free run)."""
+    fm, ag, g = _paper_gains(2)
+    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=2)
+    x0 = np.hstack([PAPER_R, np.zeros((7, 3))])
+    runs = [Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower", dt=2e-3, noise_sigma=ns)).simulate(0.2)
+            for ns in (0.01, 0.01, 0.0)]
+    np.testing.assert_array_equal(runs[0].states, runs[1].states)
+    assert np.abs(runs[0].states - runs[2].states).max() > 1e-6
+
+
 def _second_order_paper_at_random_state(law, seed):
     """The paper's formation as second-order agents under ``law``, at a random flat state s
     (internal order), with random leader inputs rho, no noise and a held sigma = 0; the generator

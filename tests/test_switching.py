@@ -325,6 +325,21 @@ def test_relay_solver_iterations_and_its_cap():
     exact = np.zeros(4)
     assert relay_solve(-M, a, exact, max_iter=3) == 3
     np.testing.assert_array_equal(exact, full)
+    # one round only: sigma is the first iterate clipped to the box. The first guess puts the
+    # components where x0 = -Gam^-1 a is outside the box at their bound and solves the others exactly
+    rng = np.random.default_rng(2)
+    for _ in range(55):  # the 55th problem's first iterate has a free component above 1, another inside
+        M = rng.normal(size=(4, 4))
+        M = M @ M.T + 0.5 * np.eye(4)
+        a = 3 * rng.normal(size=4)
+    x0 = np.linalg.solve(M, a)
+    first = np.where(np.abs(x0) > 1, np.sign(x0), 0.0)
+    free = first == 0
+    first[free] = np.linalg.solve(M[np.ix_(free, free)], a[free] - M[np.ix_(free, ~free)] @ first[~free])
+    assert first[free].max() > 1.2 and np.abs(first).min() < 0.9
+    one = np.zeros(4)
+    assert relay_solve(-M, a, one, max_iter=1) == -1
+    np.testing.assert_allclose(one, np.clip(first, -1, 1), rtol=0, atol=1e-12)
 
 
 def test_formation_error_on_one_snapshot_and_on_positions_only():
@@ -340,7 +355,10 @@ def test_formation_error_on_one_snapshot_and_on_positions_only():
     x[list(fm.followers), 1] += 0.5  # velocities off the formation, positions on it
     assert formation_error(fm, x) == pytest.approx(formation_error(fm, x[None])[0], rel=1e-12)
     assert formation_error(fm, x) == pytest.approx(0.5 * np.sqrt(3 * 3), rel=1e-12)
-    assert formation_error_final(fm, np.stack([x + 1.0, x])) == pytest.approx(0.0, abs=1e-12)
+    off = x.copy()
+    off[list(fm.followers), 0] += 1.0  # positions off the formation (a translation would not be)
+    assert formation_error_final(fm, np.stack([off, off, x])) == pytest.approx(0.0, abs=1e-12)  # the last sample
+    assert formation_error_final(fm, np.stack([x, x, off])) == pytest.approx(np.sqrt(3 * 3), rel=1e-12)
 
 
 def test_implicit_switching_refuses_a_step_whose_sigma_gain_is_not_negative():

@@ -205,7 +205,7 @@ def gamma_u(beta, A, L, C, zeta: float, gamma_m: float) -> tuple[float, dict]:
 
 
 def design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, *, poles=None,
-                 decay: float = 0.5, zeta: float = 1.0, gamma_m: float = 0.0,
+                 decay: float = 1.0, zeta: float = 1.0, gamma_m: float = 0.0,
                  c1: float | None = None, c2: float | None = None, c1_margin: float = 1.2,
                  lmi_margin: float = 1e-9, law: str = "follower1") -> Gains:
     """Synthesise beta, H, L, P, K, c1, c2 for the closed loop of Theorem 3.
@@ -215,7 +215,7 @@ def design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, *, 
         omega_ff: (n_f, n_f) block of the follower matrix.
         sigma: (n_f, n_l) = Omega_ff^-1 Omega_fl.
         poles: W_1 poles (default -1.5, -2, -2.5, ... rad/s: distinct, so psi = 1).
-        decay: requested decay rate alpha of the observer and coupling LMIs (1/s).
+        decay: requested decay rate alpha of the observer and coupling LMIs (1/s; a scenario's default too).
         zeta: bound on the leaders' initial tracking/estimation errors (m).
         gamma_m: bound on ||p*^(m)|| over the maneuver (Assumption 2).
         c1, c2: override the coupling gains (they are still reported against their bounds).

@@ -138,8 +138,8 @@ class Planner:
         schedule: the first leader's maneuver (followers never read it).
         x0: (n, 3m) initial states in the agents' original order.
         config: law, step, switching discretisation, noise.
-        rng: generator for the measurement noise.
-        comm_rng: generator for the packet losses (``config.packet_loss > 0``).
+        rng: generator for the measurement noise (default: seeded 0).
+        comm_rng: generator for the packet losses (``config.packet_loss > 0``; default: seeded 0).
 
     With communication faults (``config.packet_loss`` or ``comm_delay``), the followers' coupling
     gets the held errors of what they received (:class:`swarm.planning.comm.CommChannel`), and
@@ -148,7 +148,7 @@ class Planner:
 
     def __init__(self, fm: FollowerMatrix, agent: Integrator, gains: Gains, schedule: Schedule,
                  x0: np.ndarray, config: PlannerConfig = PlannerConfig(),
-                 rng: np.random.Generator | None = None, t0: float | None = None,
+                 rng: np.random.Generator | None = None,
                  comm_rng: np.random.Generator | None = None):
         _check_config(config)
         fm.require_localizable()
@@ -168,7 +168,7 @@ class Planner:
         if x0.shape != (self.n, 3 * m):
             raise ValueError(f"x0 must have shape ({self.n}, {3 * m}), got {x0.shape}")
         self.rng = rng if rng is not None else np.random.default_rng(0)
-        self.t = schedule.t_start if t0 is None else float(t0)
+        self.t = schedule.t_start
         X0 = x0[self.order].copy()
         A, B, C = agent.A, agent.B, agent.C
         self.At, self.Bt, self.Ct, self.Lt, self.Kt = A.T, B.T, C.T, gains.L.T, gains.K.T

@@ -31,8 +31,9 @@ def test_claim_lmi_solutions_are_reverified_and_refused_without_margin(paper_fm)
     g = design_gains(ag, paper_fm.omega_ff, paper_fm.sigma_matrix, decay=1.0, c2=1.0)
     assert all(v < -1e-9 for v in g.margins.values())
     worst = max(g.margins.values())  # demand a margin the solution does not have
-    with pytest.raises(GainError, match="not certified"):
+    with pytest.raises(GainError, match="not certified") as exc:
         design_gains(ag, paper_fm.omega_ff, paper_fm.sigma_matrix, decay=1.0, c2=1.0, lmi_margin=-worst * 2)
+    assert exc.value.key == "gains.decay"  # a scenario's error names the setting to lower
 
 
 def test_claim_any_observable_output_with_observers_from_the_first_measurement(paper_fm):

@@ -48,6 +48,7 @@ def test_defaults_are_the_documented_ones_and_a_scenarios(tmp_path):
     sigma = np.linalg.solve(PAPER_OFF, PAPER_OFL)
     g = design_gains(ag, PAPER_OFF, sigma)
     np.testing.assert_allclose(np.sort(np.linalg.eigvals(companion(g.beta)).real), [-2.5, -2.0, -1.5], atol=1e-9)
+    assert g.details["poles"] == [-1.5, -2.0, -2.5]
     assert (g.details["decay"], g.details["zeta"], g.details["gamma_m"]) == (1.0, 1.0, 0.0)
     assert g.c1 == pytest.approx(1.2 * g.details["c1_bound"], rel=1e-12)
     explicit = design_gains(ag, PAPER_OFF, sigma, poles=[-1.5, -2.0, -2.5], decay=1.0, zeta=1.0, gamma_m=0.0,

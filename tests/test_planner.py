@@ -182,6 +182,25 @@ def test_where_gauss_seidel_gives_up_the_exact_pivoting_flies_the_same(law, monk
     _assert_same_run(fused, stagewise)
 
 
+def test_every_relay_solve_that_hits_its_cap_is_counted(monkeypatch):
+    """``relay_unconverged`` (the tests' check that the implicit step was solved) counts each
+    step whose pivoting returned -1, and ``relay_pivots_max`` keeps the most iterations."""
+    import swarm.planning.planner as planner_mod
+    exact, calls = planner_mod.relay_solve, []
+
+    def capped(*args, **kwargs):
+        calls.append(exact(*args, **kwargs))
+        return -1 if len(calls) % 2 else calls[-1]
+    monkeypatch.setattr(planner_mod, "relay_solve", capped)
+    fm, ag, g = _paper_gains(3)
+    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=3)
+    pl = Planner(fm, ag, g, sch, np.random.default_rng(3).normal(size=(7, 9)), PlannerConfig(dt=2e-3))
+    pl.simulate(0.2)
+    assert len(calls) > 2  # the fused path pivots where the unconstrained guess leaves the box
+    assert pl.relay_unconverged == (len(calls) + 1) // 2
+    assert pl.relay_pivots_max == max(calls[1::2])
+
+
 @pytest.mark.parametrize("law", LAWS)
 def test_fused_explicit_step_is_the_stagewise_rk4_written_out(law):
     """The fused explicit step's dense maps (its stage sgn arguments a2..a4 and the step itself)
@@ -259,6 +278,10 @@ def test_a_noisy_planner_without_a_generator_is_seeded():
             for ns in (0.01, 0.01, 0.0)]
     np.testing.assert_array_equal(runs[0].states, runs[1].states)
     assert np.abs(runs[0].states - runs[2].states).max() > 1e-6
+    pl = Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower", dt=2e-3, noise_sigma=0.01))
+    pl.simulate(0.01)
+    noise = pl._refs[1]  # the held noise of a chunk of steps (chunk, n, q): N(0, 0.01^2)
+    assert noise.size > 20000 and noise.std() == pytest.approx(0.01, rel=0.03) and abs(noise.mean()) < 3e-4
 
 
 def _second_order_paper_at_random_state(law, seed):

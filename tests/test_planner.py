@@ -249,6 +249,9 @@ def test_boundary_layer_saturates_v_over_phi():
                                                       boundary_layer=0.5, fused=fused))
         out.append(pl.simulate(0.5, log_every=10))
     np.testing.assert_allclose(out[0].states, out[1].states, atol=1e-9)
+    sw = out[1].switching / g.c2  # the stage-wise path's reported sat(v / phi): the fused path's
+    np.testing.assert_allclose(out[0].switching / g.c2, sw, atol=1e-9)
+    assert sw.min() == -1.0 and sw.max() == 1.0 and (np.abs(sw) < 1 - 1e-9).mean() > 0.5  # saturated both ways, and inside
     with pytest.raises(ValueError, match="boundary_layer"):
         Planner(fm, ag, g, sch, x0, PlannerConfig(boundary_layer=0.5))
     with pytest.raises(ValueError, match="needs boundary_layer"):
@@ -266,6 +269,18 @@ def test_planner_input_errors_name_the_choices_and_the_shape():
         Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower2"))
     with pytest.raises(ValueError, match=r"^x0 must have shape \(7, 9\), got \(7, 6\)$"):
         Planner(fm, ag, g, sch, x0[:, :6])
+
+
+def test_simulate_logs_the_start_every_kth_step_and_the_last():
+    fm, ag, g = _paper_gains(2)
+    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=2)
+    x0 = np.hstack([PAPER_R, np.zeros((7, 3))])
+    cfg = PlannerConfig(law="follower", dt=1e-3)
+    np.testing.assert_allclose(Planner(fm, ag, g, sch, x0, cfg).simulate(0.105, log_every=10).t,
+                               np.r_[np.arange(0, 0.1001, 0.01), 0.105], rtol=0, atol=1e-12)
+    every = Planner(fm, ag, g, sch, x0, cfg).run(0.02)  # log_every defaults to 1: each step
+    np.testing.assert_allclose(every[0], np.arange(21) * 1e-3, rtol=0, atol=1e-12)
+    assert every[1].shape == (21, 7, 2, 3) and every[2].shape == (21, 7, 3)
 
 
 def test_a_noisy_planner_without_a_generator_is_seeded():

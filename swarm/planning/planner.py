@@ -244,11 +244,9 @@ class Planner:
         return np.clip(v / phi, -1.0, 1.0) if self.config.switching == "boundary" else np.sign(v)
 
     def _split(self, s: np.ndarray):
+        """The agents' states X and observers eta (internal order) in the state vector s."""
         n3 = self.n * 3 * self.m
-        X = s[:n3].reshape(self.n, 3 * self.m)
-        eta = s[n3:2 * n3].reshape(self.n, 3 * self.m)
-        rel = s[2 * n3:].reshape(-1, 3 * self.m) if self.config.law == "followerr" else None
-        return X, eta, rel
+        return s[:n3].reshape(self.n, 3 * self.m), s[n3:2 * n3].reshape(self.n, 3 * self.m)
 
     def _mode(self, sigma):
         """The kernels' switching mode and the sigma to hold (see :mod:`swarm.planning.laws`)."""
@@ -274,7 +272,7 @@ class Planner:
     def _received(self, s, noise):
         """Step the communication channel: the followers' held corrections (coupling of eta or x,
         and of the innovation C eta - y)."""
-        X, eta, _ = self._split(s)
+        X, eta = self._split(s)
         y = X @ self.Ct + noise
         d = self.comm.step(self._packets(X, eta, y))
         m3 = 3 * self.m

@@ -284,15 +284,22 @@ def test_simulate_logs_the_start_every_kth_step_and_the_last():
 
 
 def test_a_noisy_planner_without_a_generator_is_seeded():
-    """Without ``rng`` the measurement noise comes from a generator seeded 0: two planners give
-    the same noisy run (determinism), and the noise is really there (not the noise-free run)."""
+    """Without ``rng`` (``comm_rng``) the measurement noise (the packet losses) comes from a
+    generator seeded 0: the run is the one with ``default_rng(0)`` passed, and the noise and
+    the losses are really there (not the clean run)."""
     fm, ag, g = _paper_gains(2)
-    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=2)
+    keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4]),
+            Keyframe(0.3, 1.0, np.eye(3), np.array([1.0, 0, 0]), PAPER_R[:4])]  # the leaders move: a lost packet matters
+    sch = Schedule(keys, [0, 0, 0], smoothness=2)
     x0 = np.hstack([PAPER_R, np.zeros((7, 3))])
-    runs = [Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower", dt=2e-3, noise_sigma=ns)).simulate(0.2)
-            for ns in (0.01, 0.01, 0.0)]
-    np.testing.assert_array_equal(runs[0].states, runs[1].states)
-    assert np.abs(runs[0].states - runs[2].states).max() > 1e-6
+
+    def run(rngs=None, **cfg):
+        return Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower", dt=2e-3, **cfg), **(rngs or {})).simulate(0.2)
+    for cfg, rngs in (({"noise_sigma": 0.01}, {"rng": np.random.default_rng(0)}),
+                      ({"packet_loss": 0.5}, {"comm_rng": np.random.default_rng(0)})):
+        default = run(**cfg)
+        np.testing.assert_array_equal(default.states, run(rngs, **cfg).states)
+        assert np.abs(default.states - run().states).max() > 1e-6
     pl = Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower", dt=2e-3, noise_sigma=0.01))
     pl.simulate(0.01)
     noise = pl._refs[1]  # the held noise of a chunk of steps (chunk, n, q): N(0, 0.01^2)

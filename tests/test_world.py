@@ -661,3 +661,25 @@ def test_contacts_are_recorded_once_per_pair_with_who_touched_what_and_when():
     assert sorted((t, i, w) for t, i, w, _ in sim.contacts) == [(t1, 2, wall.name), (t1, 3, wall2.name)]
     for _, _, w, g in sim.contacts:
         assert sim.scene.wall_of_geom[mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, g)] == w
+
+
+@pytest.mark.parametrize("d", [3, 4])  # d = 5 - m: the orders m = 2 and 1
+def test_input_derivatives_are_a_differentiator_with_every_pole_at_minus_omega(d):
+    """InputDerivatives feeds the drones p^(m+1..3) for m < 3. Its exact step over dt with u held
+    has the characteristic polynomial (z - e^{-omega dt})^d (the continuous one is (s + omega)^d);
+    a constant input is a fixed point at (u, 0, ..., 0); on a ramp sampled and held it settles
+    on the ramp (half a step behind, the hold's delay) and its slope, each channel on its own."""
+    from swarm.world.loop import InputDerivatives
+    omega, dt = 40.0, 0.002
+    f = InputDerivatives(d, omega, dt, channels=2)
+    np.testing.assert_allclose(np.poly(f.phi), np.poly(np.full(d, np.exp(-omega * dt))), rtol=0, atol=1e-12)
+    fixed = np.linalg.solve(np.eye(d) - f.phi, f.gam)
+    np.testing.assert_allclose(fixed, np.eye(d)[0], rtol=0, atol=1e-9)
+    f.reset(np.array([1.0, -2.0]))
+    np.testing.assert_array_equal(f.zeta, np.vstack([[1.0, -2.0], np.zeros((d - 1, 2))]))
+    for k in range(500):  # 1 s: omega t = 40
+        f.advance(np.array([1.0 + 3.0 * k * dt, -2.0]))
+    t = 500 * dt
+    assert abs(f.zeta[0, 0] - (1.0 + 3.0 * (t - dt / 2))) < 0.1 * 3.0 * dt
+    assert f.zeta[1, 0] == pytest.approx(3.0, rel=0.01)
+    np.testing.assert_allclose(f.zeta[:, 1], np.r_[-2.0, np.zeros(d - 1)], rtol=0, atol=1e-9)

@@ -269,6 +269,8 @@ def test_planner_input_errors_name_the_choices_and_the_shape():
         Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower2"))
     with pytest.raises(ValueError, match=r"^x0 must have shape \(7, 9\), got \(7, 6\)$"):
         Planner(fm, ag, g, sch, x0[:, :6])
+    with pytest.raises(ValueError, match=r"^communication faults apply to the laws follower, follower1 and rea$"):
+        Planner(fm, ag, g, sch, x0, PlannerConfig(law="followerr", packet_loss=0.1))
 
 
 def test_simulate_logs_the_start_every_kth_step_and_the_last():
@@ -295,11 +297,12 @@ def test_a_noisy_planner_without_a_generator_is_seeded():
 
     def run(rngs=None, **cfg):
         return Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower", dt=2e-3, **cfg), **(rngs or {})).simulate(0.2)
-    for cfg, rngs in (({"noise_sigma": 0.01}, {"rng": np.random.default_rng(0)}),
-                      ({"packet_loss": 0.5}, {"comm_rng": np.random.default_rng(0)})):
+    for cfg, key in (({"noise_sigma": 0.01}, "rng"), ({"packet_loss": 0.5}, "comm_rng")):
         default = run(**cfg)
-        np.testing.assert_array_equal(default.states, run(rngs, **cfg).states)
+        np.testing.assert_array_equal(default.states, run({key: np.random.default_rng(0)}, **cfg).states)
+        assert np.abs(default.states - run({key: np.random.default_rng(1)}, **cfg).states).max() > 1e-9  # the generator given is used
         assert np.abs(default.states - run().states).max() > 1e-6
+    assert np.abs(run(comm_delay=1).states - run().states).max() > 1e-6  # a delay alone: the channel is on
     pl = Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower", dt=2e-3, noise_sigma=0.01))
     pl.simulate(0.01)
     noise = pl._refs[1]  # the held noise of a chunk of steps (chunk, n, q): N(0, 0.01^2)

@@ -1,7 +1,7 @@
 """Run mutmut's mutants of one module, fast (docs/mutation.md, "The driver").
 
     python tests/mutation.py swarm/planning/planner.py --tests tests/test_planner.py ... \
-        [--functions fastest_mode,_SigmaResponse] [--every 4] [--budget 25] [--survivors-of FILE] [--out FILE]
+        [--functions fastest_mode,_SigmaResponse] [--every 4 [--offset 1]] [--budget 25] [--survivors-of FILE] [--out FILE]
 
 mutmut (3.10) only generates the mutants; this driver runs them, for three reasons a plain
 `NUMBA_DISABLE_JIT=1 mutmut run` is slow here:
@@ -171,6 +171,7 @@ def main(argv=None) -> int:
     ap.add_argument("--tests", nargs="+", default=["tests/"], help="test files whose tests may run")
     ap.add_argument("--functions", default="", help="comma-separated names; mutants of the functions (or classes) matching one")
     ap.add_argument("--every", type=int, default=1, help="run every k-th mutant of each function")
+    ap.add_argument("--offset", type=int, default=0, help="with --every K: start at this one (0..K-1), e.g. the other half")
     ap.add_argument("--budget", type=float, default=0, help="stop a mutant's tests after this many seconds of them (0: all)")
     ap.add_argument("--timeout", type=float, default=600, help="seconds before a mutant counts as a timeout")
     ap.add_argument("--survivors-of", help="a result file of an earlier run: run only its survivors again")
@@ -233,7 +234,7 @@ def main(argv=None) -> int:
     with out.open("a") as f:
         for name, func, message_only in todo:
             seen[func] = seen.get(func, -1) + 1
-            if seen[func] % a.every:
+            if (seen[func] - a.offset) % a.every:
                 continue
             tests = sorted(by_func.get(func, []), key=seconds.get)
             if a.budget:

@@ -285,7 +285,7 @@ def test_simulate_logs_the_start_every_kth_step_and_the_last():
     assert every[1].shape == (21, 7, 2, 3) and every[2].shape == (21, 7, 3)
 
 
-def test_a_noisy_planner_without_a_generator_is_seeded():
+def test_noise_and_communication_faults_are_seeded_and_reach_every_step():
     """Without ``rng`` (``comm_rng``) the measurement noise (the packet losses) comes from a
     generator seeded 0: the run is the one with ``default_rng(0)`` passed, and the noise and
     the losses are really there (not the clean run)."""
@@ -303,6 +303,10 @@ def test_a_noisy_planner_without_a_generator_is_seeded():
         assert np.abs(default.states - run({key: np.random.default_rng(1)}, **cfg).states).max() > 1e-9  # the generator given is used
         assert np.abs(default.states - run().states).max() > 1e-6
     assert np.abs(run(comm_delay=1).states - run().states).max() > 1e-6  # a delay alone: the channel is on
+    for law, switching in (("follower", "explicit"), ("rea", "implicit")):  # the other stage-wise step, the x packets
+        lossy = Planner(fm, ag, g, sch, x0, PlannerConfig(law=law, switching=switching, dt=2e-3, packet_loss=0.5))
+        clean = Planner(fm, ag, g, sch, x0, PlannerConfig(law=law, switching=switching, dt=2e-3, fused=False))
+        assert np.abs(lossy.simulate(0.2).states - clean.simulate(0.2).states).max() > 1e-6
     pl = Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower", dt=2e-3, noise_sigma=0.01))
     pl.simulate(0.01)
     noise = pl._refs[1]  # the held noise of a chunk of steps (chunk, n, q): N(0, 0.01^2)

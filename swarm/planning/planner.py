@@ -258,11 +258,11 @@ class Planner:
         return (self._no_comm if comm is None else
                 (np.ascontiguousarray(comm[0]), self._no_comm[1] if comm[1] is None else np.ascontiguousarray(comm[1])))
 
-    def _sliding(self, s: np.ndarray, comm=None) -> np.ndarray:
+    def _sliding(self, s: np.ndarray) -> np.ndarray:
         """The followers' sliding variables v (nf, 3) of the flat state s: the argument of sgn in
-        the follower law. ``comm``: the held corrections of what the followers received."""
+        the follower law (without communication faults: the sparse path's probes)."""
         v = np.empty((self.nf, 3))
-        laws.sliding_into(self._loop, np.ascontiguousarray(s), self._comm(comm)[0], v)
+        laws.sliding_into(self._loop, np.ascontiguousarray(s), self._no_comm[0], v)
         return v
 
     def _packets(self, X, eta, y) -> np.ndarray:

@@ -283,6 +283,7 @@ def test_simulate_logs_the_start_every_kth_step_and_the_last():
     every = Planner(fm, ag, g, sch, x0, cfg).run(0.02)  # log_every defaults to 1: each step
     np.testing.assert_allclose(every[0], np.arange(21) * 1e-3, rtol=0, atol=1e-12)
     assert every[1].shape == (21, 7, 2, 3) and every[2].shape == (21, 7, 3)
+    np.testing.assert_array_equal(Planner(fm, ag, g, sch, x0, cfg).simulate(0.02).t, every[0])
 
 
 def test_noise_and_communication_faults_are_seeded_and_reach_every_step():

@@ -683,3 +683,29 @@ def test_input_derivatives_are_a_differentiator_with_every_pole_at_minus_omega(d
     assert abs(f.zeta[0, 0] - (1.0 + 3.0 * (t - dt / 2))) < 0.1 * 3.0 * dt
     assert f.zeta[1, 0] == pytest.approx(3.0, rel=0.01)
     np.testing.assert_allclose(f.zeta[:, 1], np.r_[-2.0, np.zeros(d - 1)], rtol=0, atol=1e-9)
+
+
+def test_a_drones_parts_in_child_bodies_belong_to_it(tmp_path):
+    """A drone file may put its rotors (sites, collision geoms) in child bodies of its free body:
+    the world finds each drone's four motors there, and every geom of a drone's subtree is that
+    drone's (for the contact verdicts), while the corridor's geoms belong to none."""
+    from swarm import scenario
+    from swarm.world.loop import start_positions
+    text = UNNAMED.read_text()
+    start = text.index('      <geom class="collision" type="box" size="0.08')
+    end = text.index("    </body>\n  </worldbody>")
+    nested = text[:start] + '      <body name="rotors">\n' + text[start:end] + "      </body>\n" + text[end:]
+    path = tmp_path / "nested.xml"
+    path.write_text(nested)
+    sc = scenario.load("paper")
+    scene = build_scene(sc.corridor, path, start_positions(sc))
+    m = scene.model
+    assert scene.actuators.shape == (7, 4)
+    for i, b in enumerate(scene.drone_bodies):
+        subtree = (m.body_rootid == b)
+        assert subtree.sum() == 2
+        assert (scene.geom_drone[subtree[m.geom_bodyid]] == i).all()
+        sites = m.actuator_trnid[scene.actuators[i], 0]
+        assert (m.body_parentid[m.site_bodyid[sites]] == b).all()  # the motors act on the child's sites
+    world = ~np.isin(m.body_rootid[m.geom_bodyid], scene.drone_bodies)  # floor, walls, frames
+    assert world.sum() > 10 and (scene.geom_drone[world] == -1).all()

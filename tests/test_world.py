@@ -340,7 +340,8 @@ def test_where_the_world_differs_from_the_drone_file_one_note_says_so(tmp_path):
     assert scene.model.opt.density == 1.225
     assert len(scene.notes) == 1 and "\n" not in scene.notes[0]
     note = scene.notes[0]
-    assert note.startswith("x2_like.xml:") and "timestep 0.002 s" in note and "0.01 s" in note and "RK4" in note
+    assert note == ("x2_like.xml: the world keeps its own integrator Euler, not the drone file's RK4; "
+                    "timestep 0.002 s (the scenario's physics_dt), not the drone file's 0.01 s")
 
 
 def test_no_raw_mujoco_warning_reaches_the_terminal(tmp_path):

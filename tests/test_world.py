@@ -332,6 +332,16 @@ def test_drone_files_air_reaches_the_world(tmp_path):
     assert build_scene(None, F450, np.array([[0.0, 0, 2]])).model.opt.density == 0
 
 
+def test_thrusts_are_wrenches_above_32_drones():
+    """thrust_mode "auto": the drone file's actuators up to WRENCH_ABOVE = 32 drones, body
+    wrenches above (the README's benchmark counts on it)."""
+    from swarm.world.scene import WRENCH_ABOVE
+    assert WRENCH_ABOVE == 32
+    grid = np.array([[2.0 * i, 0, 2] for i in range(33)])
+    assert build_scene(None, F450, grid[:32], visual=False).thrust_mode == "actuators"
+    assert build_scene(None, F450, grid, visual=False).thrust_mode == "wrench"
+
+
 def test_where_the_world_differs_from_the_drone_file_one_note_says_so(tmp_path):
     own = _variant(tmp_path, F450, [('<option timestep="0.002" density="0" viscosity="0"/>',
                                      '<option timestep="0.01" integrator="RK4" density="1.225"/>')], "x2_like.xml")

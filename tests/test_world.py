@@ -340,6 +340,8 @@ def test_thrusts_are_wrenches_above_32_drones():
     grid = np.array([[2.0 * i, 0, 2] for i in range(33)])
     assert build_scene(None, F450, grid[:32], visual=False).thrust_mode == "actuators"
     assert build_scene(None, F450, grid, visual=False).thrust_mode == "wrench"
+    with pytest.raises(ValueError, match=r"^thrust_mode must be auto, actuators or wrench, got 'rotors'$"):
+        build_scene(None, F450, grid[:1], thrust_mode="rotors")
 
 
 def test_where_the_world_differs_from_the_drone_file_one_note_says_so(tmp_path):

@@ -171,6 +171,33 @@ WALLS = {
 }
 
 
+
+def test_corridor_sides_ceiling_and_floor_bound_it_from_x_min_to_x_max():
+    """MuJoCo ray casts from inside an off-centre corridor (x from 2 to 30): the side walls at
+    y = +-width/2 and the ceiling at its height from x_min to x_max, nothing beside it outside
+    that span; the floor under it."""
+    import mujoco
+    from swarm.scenario import ASSETS
+    from swarm.world.scene import build_scene
+    corridor = Corridor(width=6.0, height=4.0, x_min=2.0, x_max=30.0, ceiling=True,
+                        walls=(Wall("w", x=10.0, thickness=0.3, openings=(Opening("o", y=0.0, z=2.0, width=2.0, height=2.0, angle_deg=0.0),)),))
+    m = build_scene(corridor, ASSETS / "quadrotor.xml", np.array([[0.0, 0.0, 20.0]]), 0.002).model
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    gid = np.zeros(1, np.int32)
+
+    def ray(p, v):
+        dist = mujoco.mj_ray(m, d, np.array(p, float), np.array(v, float), None, 1, -1, gid)
+        return dist, (m.geom(int(gid[0])).name if dist >= 0 else None)
+    for x in (2.05, 6.0, 20.0, 29.95):
+        for v, name, want in (((0, 1, 0), "corridor:left", 3.0), ((0, -1, 0), "corridor:right", 3.0),
+                              ((0, 0, 1), "corridor:ceiling", 3.0), ((0, 0, -1), "corridor:floor", 1.0)):
+            dist, hit = ray((x, 0.0, 1.0), v)
+            assert hit == name and dist == pytest.approx(want, abs=1e-9), (x, v, hit, dist)
+    for x in (1.95, 30.05):
+        for v in ((0, 1, 0), (0, -1, 0), (0, 0, 1)):
+            assert ray((x, 0.0, 1.0), v)[1] is None, (x, v)
+
 @pytest.mark.parametrize("name", list(WALLS))
 def test_physical_hole_is_the_declared_one(name):
     """MuJoCo's own ray casts through the compiled wall (boxes and prisms) hit it at every point

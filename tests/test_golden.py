@@ -181,7 +181,8 @@ def test_corridor_sides_ceiling_and_floor_bound_it_from_x_min_to_x_max():
     from swarm.world.scene import build_scene
     corridor = Corridor(width=6.0, height=4.0, x_min=2.0, x_max=30.0, ceiling=True,
                         walls=(Wall("w", x=10.0, thickness=0.3, openings=(Opening("o", y=0.0, z=2.0, width=2.0, height=2.0, angle_deg=0.0),)),))
-    m = build_scene(corridor, ASSETS / "quadrotor.xml", np.array([[0.0, 0.0, 20.0]]), 0.002).model
+    scene = build_scene(corridor, ASSETS / "quadrotor.xml", np.array([[0.0, 0.0, 20.0]]), 0.002)
+    m = scene.model
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     gid = np.zeros(1, np.int32)
@@ -190,10 +191,15 @@ def test_corridor_sides_ceiling_and_floor_bound_it_from_x_min_to_x_max():
         dist = mujoco.mj_ray(m, d, np.array(p, float), np.array(v, float), None, 1, -1, gid)
         return dist, (m.geom(int(gid[0])).name if dist >= 0 else None)
     for x in (2.05, 6.0, 20.0, 29.95):
-        for v, name, want in (((0, 1, 0), "corridor:left", 3.0), ((0, -1, 0), "corridor:right", 3.0),
-                              ((0, 0, 1), "corridor:ceiling", 3.0), ((0, 0, -1), "corridor:floor", 1.0)):
-            dist, hit = ray((x, 0.0, 1.0), v)
-            assert hit == name and dist == pytest.approx(want, abs=1e-9), (x, v, hit, dist)
+        for z in (0.02, 1.0, 3.98):  # the sides reach the floor and the ceiling
+            for v, name, want in (((0, 1, 0), "corridor:left", 3.0), ((0, -1, 0), "corridor:right", 3.0),
+                                  ((0, 0, 1), "corridor:ceiling", 4.0 - z), ((0, 0, -1), "corridor:floor", z)):
+                dist, hit = ray((x, 0.0, z), v)
+                assert hit == name and dist == pytest.approx(want, abs=1e-9), (x, z, v, hit, dist)
+    # a contact with them is named after them
+    names = {m.geom(g).name: w for g, w in scene.wall_of_geom.items()}
+    assert {k: v for k, v in names.items() if k.startswith("corridor:")} == {
+        "corridor:left": "left-wall", "corridor:right": "right-wall", "corridor:ceiling": "ceiling"}
     for x in (1.95, 30.05):
         for v in ((0, 1, 0), (0, -1, 0), (0, 0, 1)):
             assert ray((x, 0.0, 1.0), v)[1] is None, (x, v)

@@ -140,7 +140,7 @@ def _solve_lmi(a: np.ndarray, rhs: np.ndarray, alpha: float, name: str, eps: flo
     prob = cp.Problem(cp.Maximize(cp.trace(x)), cons)
     try:
         prob.solve(solver=cp.CLARABEL)
-    except cp.error.SolverError as exc:  # pragma: no cover - solver failure is reported below
+    except cp.error.SolverError as exc:  # a numerical breakdown, not infeasibility (reported below)
         raise GainError(f"LMI {name}: solver failed ({exc})", "gains.decay") from None
     if prob.status not in ("optimal", "optimal_inaccurate") or x.value is None:
         raise GainError(f"LMI {name} is infeasible (status {prob.status}); check that (A, C) is "

@@ -4,7 +4,6 @@ import re
 from pathlib import Path
 
 import mujoco
-import numba
 import numpy as np
 import pytest
 
@@ -37,7 +36,8 @@ def _metrics_but_timing(m: dict) -> dict:
 @pytest.mark.slow
 def test_no_disturbance_flies_todays_paper_run_exactly():
     """The table absent and every part present but zero give the same log, bit for bit, and it is the
-    log the step-by-step loop gave before the loop was compiled and disturbances existed; the
+    log the step-by-step loop gave before the loop was compiled and disturbances existed (to 1e-9 of
+    each quantity's scale, the floating point of another CPU); the
     planner stepped one interval at a time (as the renderer drives it) ends in the same state
     (tests/fixtures/paper_log_every_50th.npz: every 50th log sample of `swarm run` at commit e53e44c;
     regenerate it only for an intended change of the physics: fly paper, np.savez_compressed every
@@ -54,11 +54,11 @@ def test_no_disturbance_flies_todays_paper_run_exactly():
     assert _metrics_but_timing(absent.metrics) == _metrics_but_timing(zero.metrics)
     assert absent.metrics["disturbance"]["enabled"] is False and set(absent.log) == set(zero.log)
     golden = np.load(ROOT / "tests" / "fixtures" / "paper_log_every_50th.npz")
-    for k in golden.files:
-        if numba.config.DISABLE_JIT:  # mutation runs: the kernels as Python round differently (1e-19 m seen)
-            np.testing.assert_allclose(absent.log[k][::50], golden[k], rtol=1e-9, atol=1e-12, err_msg=k)
-        else:
-            np.testing.assert_array_equal(absent.log[k][::50], golden[k], err_msg=k)
+    for k in golden.files:  # to 1e-9 of each key's scale: another CPU's floating point (FMA, the LMI
+        # solver's arithmetic) moves the planner's inputs by up to 5e-11 of theirs (an AMD EPYC
+        # against the machine that stored the log), and kernels run as Python by 1e-19 m
+        np.testing.assert_allclose(absent.log[k][::50], golden[k], rtol=0, atol=1e-9 * np.abs(golden[k]).max(),
+                                   err_msg=k)
 
 
 @pytest.mark.slow

@@ -314,6 +314,25 @@ def test_noise_and_communication_faults_are_seeded_and_reach_every_step():
     assert noise.size > 20000 and noise.std() == pytest.approx(0.01, rel=0.03) and abs(noise.mean()) < 3e-4
 
 
+def test_follower1_holds_its_neighbours_innovations_too(monkeypatch):
+    """Under follower1 the followers also couple their neighbours' innovations C eta_j - y_j, so a
+    delayed packet delays those as well: the run with the channel's innovation corrections differs
+    from the same run with them zeroed (with noise, the innovations change every step)."""
+    fm, ag, g = _paper_gains(2)
+    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=2)
+    x0 = np.hstack([PAPER_R, np.zeros((7, 3))])
+    cfg = PlannerConfig(law="follower1", dt=2e-3, noise_sigma=0.01, comm_delay=2)
+    held = Planner(fm, ag, g, sch, x0, cfg).simulate(0.2)
+    received = Planner._received
+
+    def without_innovations(self, s, noise):
+        coupling, innovations = received(self, s, noise)  # one channel step
+        return coupling, np.zeros_like(innovations)
+    monkeypatch.setattr(Planner, "_received", without_innovations)
+    live = Planner(fm, ag, g, sch, x0, cfg).simulate(0.2)
+    assert np.abs(held.states - live.states).max() > 1e-6
+
+
 def _second_order_paper_at_random_state(law, seed):
     """The paper's formation as second-order agents under ``law``, at a random flat state s
     (internal order), with random leader inputs rho, no noise and a held sigma = 0; the generator

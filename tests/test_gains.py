@@ -41,9 +41,9 @@ def test_defaults_are_the_documented_ones_and_a_scenarios(tmp_path):
     """design_gains without options: W_1's poles -1.5, -2, -2.5 rad/s, decay 1 /s, zeta 1,
     gamma_m 0, c1 1.2 times its bound; the same gains as with each passed explicitly. A scenario
     without ``gains.decay`` gets the same decay (H and P depend on A, B, C and the decay only)."""
-    from pathlib import Path
     from swarm.api import load_scenario
     from swarm.build import make_gains
+    from swarm.scenario import ASSETS
     ag = Integrator.positions(3)
     sigma = np.linalg.solve(PAPER_OFF, PAPER_OFL)
     g = design_gains(ag, PAPER_OFF, sigma)
@@ -56,7 +56,7 @@ def test_defaults_are_the_documented_ones_and_a_scenarios(tmp_path):
     for a, b in ((g.H, explicit.H), (g.P, explicit.P), (g.beta, explicit.beta)):
         np.testing.assert_allclose(a, b, rtol=1e-9)
     assert (g.c2, g.gamma_u) == (explicit.c2, explicit.gamma_u)
-    text = (Path(__file__).resolve().parent.parent / "assets" / "scenarios" / "paper.toml").read_text()
+    text = (ASSETS / "scenarios" / "paper.toml").read_text()
     lines = [ln for ln in text.splitlines() if not ln.startswith("decay =")]
     assert len(lines) == len(text.splitlines()) - 1
     (tmp_path / "no_decay.toml").write_text("\n".join(lines))

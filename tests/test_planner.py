@@ -17,6 +17,11 @@ def _paper_gains(m, c2=20.0):
     return fm, ag, design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=c2)
 
 
+def _at_rest(m):
+    """The paper's leaders holding their nominal shape (one keyframe), smooth to order m."""
+    return Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=m)
+
+
 def _loop(m, law, seed, t_end=14.0, dt=1e-3, c2=20.0, leaders_on_reference=False, switching="implicit"):
     fm, ag, g = _paper_gains(m, c2)
     flat = np.array([[6, 0, -2], [0, 0, -2], [0, 6, -2], [0, -6, -2]], float)
@@ -193,7 +198,7 @@ def test_every_relay_solve_that_hits_its_cap_is_counted(monkeypatch):
         return -1 if len(calls) % 2 else calls[-1]
     monkeypatch.setattr(planner_mod, "relay_solve", capped)
     fm, ag, g = _paper_gains(3)
-    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=3)
+    sch = _at_rest(3)
     pl = Planner(fm, ag, g, sch, np.random.default_rng(3).normal(size=(7, 9)), PlannerConfig(dt=2e-3))
     pl.simulate(0.2)
     assert len(calls) > 2  # the fused path pivots where the unconstrained guess leaves the box
@@ -209,7 +214,7 @@ def test_fused_explicit_step_is_the_stagewise_rk4_written_out(law):
     are affine in all of them). A coefficient slip such as h^3/5 for h^3/4 in a4's noise term
     moves a4 by about 1e-6 of itself here, and only near a switching in a flight."""
     fm, ag, g = _paper_gains(3)
-    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=3)
+    sch = _at_rest(3)
     rng = np.random.default_rng(5)
     h = 0.01
     pl = Planner(fm, ag, g, sch, rng.normal(size=(7, 9)), PlannerConfig(law=law, dt=h, switching="explicit"))
@@ -241,7 +246,7 @@ def test_boundary_layer_saturates_v_over_phi():
     fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
     ag = Integrator.positions(2)
     g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=20.0)
-    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=2)
+    sch = _at_rest(2)
     x0 = np.random.default_rng(3).normal(size=(7, 6))
     out = []
     for fused in (True, False):
@@ -263,7 +268,7 @@ def test_boundary_layer_saturates_v_over_phi():
 def test_planner_input_errors_name_the_choices_and_the_shape():
     """A Python caller's slips: an unknown law names the laws; a wrong x0 names the shape wanted."""
     fm, ag, g = _paper_gains(3)
-    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=3)
+    sch = _at_rest(3)
     x0 = np.zeros((7, 9))
     with pytest.raises(ValueError, match=r"unknown follower law 'follower2'; choose one of " + ", ".join(LAWS) + "$"):
         Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower2"))
@@ -275,7 +280,7 @@ def test_planner_input_errors_name_the_choices_and_the_shape():
 
 def test_simulate_logs_the_start_every_kth_step_and_the_last():
     fm, ag, g = _paper_gains(2)
-    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=2)
+    sch = _at_rest(2)
     x0 = np.hstack([PAPER_R, np.zeros((7, 3))])
     cfg = PlannerConfig(law="follower", dt=1e-3)
     np.testing.assert_allclose(Planner(fm, ag, g, sch, x0, cfg).simulate(0.105, log_every=10).t,
@@ -319,7 +324,7 @@ def test_follower1_holds_its_neighbours_innovations_too(monkeypatch):
     delayed packet delays those as well: the run with the channel's innovation corrections differs
     from the same run with them zeroed (with noise, the innovations change every step)."""
     fm, ag, g = _paper_gains(2)
-    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=2)
+    sch = _at_rest(2)
     x0 = np.hstack([PAPER_R, np.zeros((7, 3))])
     cfg = PlannerConfig(law="follower1", dt=2e-3, noise_sigma=0.01, comm_delay=2)
     held = Planner(fm, ag, g, sch, x0, cfg).simulate(0.2)
@@ -438,7 +443,7 @@ def test_greedy_colouring_is_proper_on_graphs_that_need_many_colours():
 
 def test_desired_positions_default_to_the_positions_alone():
     fm = follower_matrix(PAPER_R, PAPER_NB, [0, 1, 2, 3], weights=PAPER_W)
-    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=2)
+    sch = _at_rest(2)
     t = np.array([0.0, 1.0])
     np.testing.assert_array_equal(desired_positions(fm, sch, t), desired_positions(fm, sch, t, 0))
     assert desired_positions(fm, sch, t).shape == (1, 2, 7, 3)
@@ -451,7 +456,7 @@ def test_planner_refuses_a_step_its_own_laws_fastest_mode_cannot_resolve(law):
     the planner refuses with the numbers, just below it runs."""
     from swarm.planning.planner import fastest_mode
     fm, ag, g = _paper_gains(3)
-    sch = Schedule([Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4])], [0, 0, 0], smoothness=3)
+    sch = _at_rest(3)
     x0 = np.zeros((7, 9))
     x0[:, :3] = PAPER_R
     limit = 2.5 / fastest_mode(fm, ag, g, law)

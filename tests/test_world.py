@@ -704,12 +704,10 @@ def test_a_drones_parts_in_child_bodies_belong_to_it(tmp_path):
     drone's (for the contact verdicts), while the corridor's geoms belong to none."""
     from swarm import scenario
     from swarm.world.loop import start_positions
-    text = UNNAMED.read_text()
-    start = text.index('      <geom class="collision" type="box" size="0.08')
-    end = text.index("    </body>\n  </worldbody>")
-    nested = text[:start] + '      <body name="rotors">\n' + text[start:end] + "      </body>\n" + text[end:]
-    path = tmp_path / "nested.xml"
-    path.write_text(nested)
+    rotors = '      <geom class="collision" type="box" size="0.08'
+    path = _variant(tmp_path, UNNAMED, [(rotors, '      <body name="rotors">\n' + rotors),
+                                        ("    </body>\n  </worldbody>", "      </body>\n    </body>\n  </worldbody>")],
+                    "nested.xml")
     sc = scenario.load("paper")
     scene = build_scene(sc.corridor, path, start_positions(sc))
     m = scene.model

@@ -211,7 +211,7 @@ def main(argv=None) -> int:
     if pid == 0:
         stats = _Stats()
         set_mutant_under_test("stats")
-        pytest.main([*a.tests, "-q", "-p", "no:cacheprovider", "-m", "not render", "--tb=no"], plugins=[stats])
+        pytest.main([*a.tests, "-n", "0", "-q", "-p", "no:cacheprovider", "-m", "not render", "--tb=no"], plugins=[stats])
         stats_file.write_text(json.dumps({"hits": {k: sorted(v) for k, v in stats.hits.items()},
                                           "seconds": stats.seconds}))
         os._exit(0)
@@ -252,7 +252,7 @@ def main(argv=None) -> int:
                 status = "no tests"
             else:
                 set_mutant_under_test(f"{modname}.{name}")
-                code = _pytest([*a.tests, "-x", "-q", "--tb=no", "-p", "no:cacheprovider"],
+                code = _pytest([*a.tests, "-n", "0", "-x", "-q", "--tb=no", "-p", "no:cacheprovider"],
                                [_Select(tests)], a.timeout)
                 set_mutant_under_test("")
                 status = {0: "survived", 1: "killed"}.get(code, code if code == "timeout" else f"error {code}")

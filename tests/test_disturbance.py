@@ -236,6 +236,40 @@ def test_half_a_rotor_lost_on_one_drone_is_survived_or_named():
     assert res.metrics["saturation_fraction"] == pytest.approx(at_bound.mean(), rel=0.1)  # measured: 1 %
 
 
+def test_a_fault_record_counts_what_came_at_or_after_the_fault_and_survives_only_all_clean():
+    """Each motor fault's record by hand: the drone's largest tracking error from the fault's
+    instant on (that sample included), the contacts it took part in from then on (as the drone or
+    as the other drone of a drone-drone contact), the openings it missed, and survived only when
+    all three are clean (the error strictly below the scenario's bound)."""
+    from types import SimpleNamespace
+    from swarm.world.loop import _fault_records
+    faults = [MotorFault(0, 0, 0.5, 2.0),   # error 0.5 at its instant; a wall contact then, one before
+              MotorFault(1, 1, 0.5, 1.0),   # small error; the other drone of a later drone-drone contact
+              MotorFault(2, 2, 0.5, 0.0),   # small error; missed an opening
+              MotorFault(3, 3, 0.5, 3.0),   # error exactly at the bound; the contact came before it
+              MotorFault(4, 0, 0.5, 1.0),   # clean
+              MotorFault(4, 1, 0.5, 10.0)]  # after the last sample: nothing seen
+    sim = SimpleNamespace(n=5, sc=SimpleNamespace(disturbance=SimpleNamespace(motor_faults=faults),
+                                                   success=SimpleNamespace(max_tracking_error=0.3)))
+    ts = np.array([0.0, 1.0, 2.0, 3.0])
+    err = np.array([[9.0, 0.0, 0.2, 0.0, 9.0],  # each drone's error at each sample, along x
+                    [9.0, 0.1, 0.1, 0.0, 0.0],
+                    [0.5, 0.1, 0.0, 9.0, 0.1],
+                    [0.1, 0.0, 0.1, 0.3, 0.0]])
+    ref = np.zeros((4, 5, 3))
+    pos = ref + err[..., None] * [1.0, 0.0, 0.0]
+    contacts = [{"t": 1.0, "drone": 0, "wall": "w", "geom": "g"}, {"t": 2.0, "drone": 0, "wall": "w", "geom": "g"},
+                {"t": 2.5, "drone": 3, "other_drone": 1}]
+    passages = [{"name": "slit", "missed_by": [2]}, {"name": "window", "missed_by": []}]
+    recs = _fault_records(sim, {"t": ts, "pos": pos, "ref_pos": ref}, {"contacts": contacts, "passages": passages})
+    got = [(r["drone"], r["rotor"], r["t_s"], r["max_tracking_error_after_m"], r["contacts_after"],
+            r["missed_openings"], r["survived"]) for r in recs]
+    assert got == [(0, 0, 2.0, 0.5, 1, [], False), (1, 1, 1.0, 0.1, 1, [], False),
+                   (2, 2, 0.0, 0.2, 0, ["slit"], False), (3, 3, 3.0, 0.3, 0, [], False),
+                   (4, 0, 1.0, 0.1, 0, [], True), (4, 1, 10.0, 0.0, 0, [], True)]
+    assert [r["fraction"] for r in recs] == [0.5] * 6
+
+
 # ----------------------------------------------------------------------------- communication
 def test_channel_holds_the_last_packet_and_delays_it():
     W = np.array([[1.0, -0.5, 0.0, 2.0]])  # one follower (own column 2 = nl + 0) hearing agents 0, 1, 3

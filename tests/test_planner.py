@@ -460,6 +460,7 @@ def test_planner_refuses_a_step_its_own_laws_fastest_mode_cannot_resolve(law):
     x0 = np.zeros((7, 9))
     x0[:, :3] = PAPER_R
     limit = 2.5 / fastest_mode(fm, ag, g, law)
-    with pytest.raises(ValueError, match=r"dt = .* is too long for this closed loop: its fastest mode is"):
+    with pytest.raises(ValueError, match=r"dt = .* is too long for this closed loop: its fastest mode is") as e:
         Planner(fm, ag, g, sch, x0, PlannerConfig(law=law, dt=1.02 * limit))
+    assert f"RK4 needs dt <= {limit:.3g} s" in str(e.value)  # the step that would run
     Planner(fm, ag, g, sch, x0, PlannerConfig(law=law, dt=0.98 * limit))

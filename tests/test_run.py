@@ -183,6 +183,26 @@ def test_the_tilted_slot_needs_the_roll(tmp_path):
     assert rc == 1 and by["single-file-window"]["passed"] and not by["tilted-slot"]["passed"]
 
 
+def test_a_scenario_without_a_corridor_flies_in_open_space(monkeypatch):
+    """[world.corridor] is optional: the drones fly over a floor and no passage is judged. The
+    log holds every step when asked for one a physics step, and the progress bar reaches 100 %."""
+    import tomllib
+    import swarm.world.loop as loop
+    data = tomllib.loads(PAPER)
+    del data["world"]["corridor"]
+    data["duration"] = 1.0
+    sc = scenario.from_tables(data, ROOT / "assets" / "scenarios" / "paper.toml")
+    assert sc.corridor is None
+    shown = []
+    monkeypatch.setattr(loop, "progress_bar", lambda frac, t0, label: shown.append(frac))
+    res = simulate(SwarmSim(sc), log_dt=sc.rates.physics_dt, progress=True)
+    m = res.metrics
+    assert m["success"] and m["passages"] == [] and m["min_wall_clearance_m"] is None and m["wall_contacts"] == 0
+    assert res.log["t"].size == 500 and np.allclose(np.diff(res.log["t"]), 0.002)  # every 2 ms step of 1 s
+    assert m["max_tracking_error_m"] < 0.05
+    assert len(shown) == 500 and shown[-1] == 1.0 and np.all(np.diff(shown) > 0)
+
+
 @pytest.mark.slow
 def test_start_from_the_ground_with_takeoff(tmp_path):
     text = PAPER.replace('start = "hover"', 'start = "ground"\ntakeoff_time = 4.0')
@@ -190,4 +210,5 @@ def test_start_from_the_ground_with_takeoff(tmp_path):
     assert main(["run", _scenario(tmp_path, text), "--out", str(tmp_path / "o"), "--quiet"]) == 0
     log = np.load(tmp_path / "o" / "log.npz")
     assert log["t"][0] < -3.0 - 3.9  # the clock started 4 s before the maneuver
+    assert log["t"][-1] == pytest.approx(-3.0 + 27.0, abs=1e-9)  # and the takeoff did not shorten the maneuver
     assert log["pos"][0, :, 2].max() < 0.2  # on the floor at first

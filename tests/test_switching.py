@@ -366,3 +366,5 @@ def test_implicit_switching_refuses_a_step_whose_sigma_gain_is_not_negative():
     _require_negative_diagonal(np.array([-2.0, -1e-3]))
     with pytest.raises(ValueError, match=r"must be negative \(K B < 0\).*up to 0\.5.*lower dt"):
         _require_negative_diagonal(np.array([-1.0, 0.5]))
+    with pytest.raises(ValueError, match=r"up to 0;"):  # a zero gain cannot move v either
+        _require_negative_diagonal(np.array([-1.0, 0.0]))

@@ -466,7 +466,7 @@ def _fault_records(sim: SwarmSim, arrays: dict, metrics: dict) -> list[dict]:
     openings it missed) and whether the drone survived it (all three clean)."""
     out = []
     ts = arrays["t"]
-    err = np.linalg.norm(arrays["pos"] - arrays["ref_pos"], axis=-1) if len(ts) else np.zeros((0, sim.n))
+    err = np.linalg.norm(arrays["pos"] - arrays["ref_pos"], axis=-1)  # the log has the last step at least
     for f in sim.sc.disturbance.motor_faults:
         after = ts >= f.t
         e = float(err[after, f.drone].max()) if after.any() else 0.0

@@ -112,21 +112,50 @@ def _mutants(mutated: str) -> list[tuple[str, str, bool]]:
 
 
 class _Stats:
-    """pytest plugin: per test, the mutated functions it calls (trampolines in stats mode)."""
+    """pytest plugin: per test, the mutated functions it calls (trampolines in stats mode).
+
+    A module- or session-scoped fixture runs in the setup of the first test that needs it; what
+    it calls is counted for every test that shares the fixture (each of them reads its result)."""
 
     def __init__(self):
         import mutmut.mutation.trampoline as tr
         self.hits, self.current, self.seconds = {}, None, {}
-        tr.record_trampoline_hit = lambda name, caller=None: self.current is not None and self.hits[self.current].add(name)
+        self.setup_hits, self.shared = {}, {}
+        tr.record_trampoline_hit = lambda name, caller=None: self._hit(name)
+
+    def _hit(self, name):
+        if self.current is not None:
+            self.hits[self.current].add(name)
+            if self.in_setup:
+                self.setup_hits[self.current].add(name)
 
     def pytest_runtest_setup(self, item):
-        self.current = item.nodeid
+        self.current, self.in_setup = item.nodeid, True
         self.hits.setdefault(item.nodeid, set())
+        self.setup_hits.setdefault(item.nodeid, set())
+        defs = getattr(item, "_fixtureinfo", None)
+        for name, fdefs in (defs.name2fixturedefs.items() if defs else ()):
+            scope = fdefs[-1].scope if fdefs else "function"
+            if scope != "function":
+                key = (name, item.nodeid.split("::")[0] if scope in ("module", "class") else "")
+                self.shared.setdefault(key, []).append(item.nodeid)
         self.t0 = time.perf_counter()
+
+    def pytest_runtest_call(self, item):
+        self.in_setup = False
 
     def pytest_runtest_teardown(self, item):
         self.seconds[item.nodeid] = time.perf_counter() - self.t0
         self.current = None
+
+    def merged(self) -> dict:
+        """Each test's hits, with those of the shared fixtures it reads."""
+        out = {k: set(v) for k, v in self.hits.items()}
+        for users in self.shared.values():
+            fixture_hits = set().union(*(self.setup_hits.get(u, set()) for u in users))
+            for u in users:
+                out[u] |= fixture_hits
+        return out
 
 
 class _Select:
@@ -212,7 +241,7 @@ def main(argv=None) -> int:
         stats = _Stats()
         set_mutant_under_test("stats")
         pytest.main([*a.tests, "-n", "0", "-q", "-p", "no:cacheprovider", "-m", "not render", "--tb=no"], plugins=[stats])
-        stats_file.write_text(json.dumps({"hits": {k: sorted(v) for k, v in stats.hits.items()},
+        stats_file.write_text(json.dumps({"hits": {k: sorted(v) for k, v in stats.merged().items()},
                                           "seconds": stats.seconds}))
         os._exit(0)
     os.waitpid(pid, 0)

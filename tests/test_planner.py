@@ -289,6 +289,8 @@ def test_simulate_logs_the_start_every_kth_step_and_the_last():
     np.testing.assert_allclose(every[0], np.arange(21) * 1e-3, rtol=0, atol=1e-12)
     assert every[1].shape == (21, 7, 2, 3) and every[2].shape == (21, 7, 3)
     np.testing.assert_array_equal(Planner(fm, ag, g, sch, x0, cfg).simulate(0.02).t, every[0])
+    t, x, u = Planner(fm, ag, g, sch, x0, cfg).run(0.105, log_every=10)  # run logs as simulate does
+    assert len(t) == len(x) == len(u) == 12 and t[-1] == pytest.approx(0.105, abs=1e-12)
 
 
 def test_noise_and_communication_faults_are_seeded_and_reach_every_step():
@@ -317,6 +319,23 @@ def test_noise_and_communication_faults_are_seeded_and_reach_every_step():
     pl.simulate(0.01)
     noise = pl._refs[1]  # the held noise of a chunk of steps (chunk, n, q): N(0, 0.01^2)
     assert noise.size > 20000 and noise.std() == pytest.approx(0.01, rel=0.03) and abs(noise.mean()) < 3e-4
+
+
+@pytest.mark.parametrize("law", ["follower", "follower1", "rea"])
+def test_a_channel_that_delivers_every_packet_at_once_is_no_channel(law):
+    """The channel on (a loss probability of 1e-12: no packet is lost in 100 steps) but every
+    packet fresh: what the followers receive (x, or eta and the measurement y = C x + noise) is
+    what they would read live, so the run is bit for bit the one without the channel, noise and
+    both switching schemes included."""
+    fm, ag, g = _paper_gains(2)
+    sch = _at_rest(2)
+    x0 = np.hstack([PAPER_R, np.zeros((7, 3))])
+    for switching in ("implicit", "explicit"):
+        cfg = dict(law=law, switching=switching, dt=2e-3, noise_sigma=0.01)
+        on = Planner(fm, ag, g, sch, x0, PlannerConfig(**cfg, packet_loss=1e-12))
+        off = Planner(fm, ag, g, sch, x0, PlannerConfig(**cfg, fused=False))
+        assert on.comm is not None and off.comm is None
+        np.testing.assert_array_equal(on.simulate(0.2).states, off.simulate(0.2).states)
 
 
 def test_follower1_holds_its_neighbours_innovations_too(monkeypatch):

@@ -1,6 +1,7 @@
 """Passage traversal in physics, scenario validation, and the CLI's exit codes."""
 
 import json
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -57,6 +58,41 @@ def test_narrowed_slit_fails_and_is_named(tmp_path):
     m_rc = main(["run", _scenario(tmp_path, text), "--out", str(tmp_path / "o"), "--quiet"])
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert m_rc == 1 and not {p["name"]: p for p in m["passages"]}["flat-slit"]["passed"]
+
+
+def test_a_slit_too_low_for_anyone_blocks_all_and_records_each_drone_wall_pair_once():
+    """A 10 cm slit, lower than a drone: the leaders in front (drone 0 first, 6 m ahead of the
+    rest) hit the slit's wall and nobody crosses it. Each drone's first touch of that wall is one
+    contact record, drone 0's included."""
+    import swarm
+    res = swarm.fly(swarm.load_scenario("paper", overrides={"world.corridor.wall[0].opening[0].height": 0.1,
+                                                            "duration": 8.5}))
+    slit = res.passage("flat-slit")
+    assert not res.success and not slit.passed and slit.blocked == tuple(range(7))
+    hits = [(c.drone, c.wall) for c in res.wall_contacts]
+    assert len(hits) == len(set(hits)) >= 3 and {w for _, w in hits} == {"slit-wall"}
+    assert hits[0] == (0, "slit-wall")  # the leader 6 m ahead touches first
+    assert all(c.geom.startswith("wall:slit-wall:") for c in res.wall_contacts)
+
+
+def test_contact_records_read_either_geom_order():
+    """MuJoCo lists a contact's geoms by geom type, then id, so drone 0 may be either geom: each
+    drone-drone pair is one record (lower index first) and each drone-wall pair one record,
+    whichever side the drone is on; geoms of no drone and of no wall make none."""
+    from types import SimpleNamespace
+    geom_drone = np.array([-1, 0, 0, 1, 2, -1, -1])  # geoms 5 and 6: two pieces of wall "w"; 0: the floor
+    names = ["floor", "d0a", "d0b", "d1", "d2", "wall:w:0", "wall:w:1"]
+    contacts = [(3, 1), (1, 4), (5, 1), (2, 6), (0, 3), (4, 6), (6, 4), (1, 2), (4, 1)]
+    sim = SimpleNamespace(
+        data=SimpleNamespace(contact=SimpleNamespace(geom1=np.array([a for a, _ in contacts] + [9]),
+                                                     geom2=np.array([b for _, b in contacts] + [9])),
+                             ncon=len(contacts)),
+        scene=SimpleNamespace(geom_drone=geom_drone, wall_of_geom={5: "w", 6: "w"}),
+        model=SimpleNamespace(geom=lambda g: SimpleNamespace(name=names[g])),
+        t=1.5, _contact_seen=set(), contacts=[], drone_contacts=[])
+    SwarmSim._record_contacts(sim)
+    assert sim.drone_contacts == [(1.5, 0, 1), (1.5, 0, 2)]  # (3, 1) has drone 0 second; (1, 2) is drone 0 alone
+    assert sim.contacts == [(1.5, 0, "w", "wall:w:0"), (1.5, 2, "w", "wall:w:1")]  # (5, 1): drone 0 second
 
 
 @pytest.mark.slow
@@ -194,13 +230,16 @@ def test_a_scenario_without_a_corridor_flies_in_open_space(monkeypatch):
     sc = scenario.from_tables(data, ROOT / "assets" / "scenarios" / "paper.toml")
     assert sc.corridor is None
     shown = []
-    monkeypatch.setattr(loop, "progress_bar", lambda frac, t0, label: shown.append(frac))
+    monkeypatch.setattr(loop, "progress_bar", lambda frac, t0, label: shown.append((frac, t0, label)))
+    before = time.perf_counter()
     res = simulate(SwarmSim(sc), log_dt=sc.rates.physics_dt, progress=True)
     m = res.metrics
     assert m["success"] and m["passages"] == [] and m["min_wall_clearance_m"] is None and m["wall_contacts"] == 0
     assert res.log["t"].size == 500 and np.allclose(np.diff(res.log["t"]), 0.002)  # every 2 ms step of 1 s
     assert m["max_tracking_error_m"] < 0.05
-    assert len(shown) == 500 and shown[-1] == 1.0 and np.all(np.diff(shown) > 0)
+    frac, t0, label = zip(*shown)  # the bar's share done, the clock its ETA counts from, its label
+    assert len(frac) == 500 and frac[-1] == 1.0 and np.all(np.diff(frac) > 0)
+    assert set(label) == {sc.name} and len(set(t0)) == 1 and before <= t0[0] <= time.perf_counter()
 
 
 @pytest.mark.slow

@@ -280,16 +280,17 @@ class Planner:
             return d, None
         return d[:, :m3], d[:, :m3] @ self.Ct - d[:, m3:]
 
-    def _rhs(self, s, rho, noise, sigma=None, comm=None):
-        """Closed-loop derivative of the flat state s (:func:`swarm.planning.laws.rhs_into`).
+    def _rhs(self, s, rho, noise, sigma=None):
+        """Closed-loop derivative of the flat state s (:func:`swarm.planning.laws.rhs_into`),
+        without communication faults (the fused path's probes; the stage-wise steps integrate
+        in the kernels).
 
         ``rho`` (nl, 3): the leaders' exogenous input; ``noise`` (n, q); ``sigma`` (nf, 3)
-        replaces sgn(v) when given (the right-hand side is then linear in all its arguments);
-        ``comm``: the corrections of :meth:`_received`, held over the step.
+        replaces sgn(v) when given (the right-hand side is then linear in all its arguments).
         Returns (ds, u (n, 3), v (nf, 3)).
         """
         mode, sig = self._mode(sigma)
-        c0, c1 = self._comm(comm)
+        c0, c1 = self._no_comm
         ds, u, v = np.empty(self.s.size), np.empty((self.n, 3)), np.empty((self.nf, 3))
         laws.rhs_into(self._loop, np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(rho, dtype=float),
                       np.ascontiguousarray(noise, dtype=float), sig, mode, self.config.boundary_layer, c0, c1, ds, u, v)

@@ -233,7 +233,10 @@ def test_a_scenario_without_a_corridor_flies_in_open_space(monkeypatch):
     monkeypatch.setattr(loop, "progress_bar", lambda frac, t0, label: shown.append((frac, t0, label)))
     before = time.perf_counter()
     res = simulate(SwarmSim(sc), log_dt=sc.rates.physics_dt, progress=True)
+    elapsed = time.perf_counter() - before
     m = res.metrics
+    assert m["sim_time_s"] == 1.0 and 0 < m["wall_time_s"] <= elapsed
+    assert m["real_time_factor"] == pytest.approx(1.0 / m["wall_time_s"], rel=1e-12)
     assert m["success"] and m["passages"] == [] and m["min_wall_clearance_m"] is None and m["wall_contacts"] == 0
     assert res.log["t"].size == 500 and np.allclose(np.diff(res.log["t"]), 0.002)  # every 2 ms step of 1 s
     assert m["max_tracking_error_m"] < 0.05
@@ -250,4 +253,7 @@ def test_start_from_the_ground_with_takeoff(tmp_path):
     log = np.load(tmp_path / "o" / "log.npz")
     assert log["t"][0] < -3.0 - 3.9  # the clock started 4 s before the maneuver
     assert log["t"][-1] == pytest.approx(-3.0 + 27.0, abs=1e-9)  # and the takeoff did not shorten the maneuver
+    before = log["t"] <= -3.0  # the ideal reference p* holds the maneuver's start until it begins
+    np.testing.assert_allclose(log["ref_star"][before], np.broadcast_to(log["ref_star"][before][-1], log["ref_star"][before].shape))
+    assert before.sum() > 100
     assert log["pos"][0, :, 2].max() < 0.2  # on the floor at first

@@ -132,8 +132,10 @@ def test_a_run_that_raises_is_an_error_row_and_the_sweep_goes_on(tmp_path):
 
 
 def test_a_run_past_its_timeout_stops():
-    with pytest.raises(TimeoutError, match="wall-time limit"):
-        swarm.fly(swarm.load_scenario("paper", overrides=SHORT), timeout=1e-9)
+    sc = swarm.load_scenario("paper", overrides=SHORT)
+    with pytest.raises(TimeoutError, match=rf"^paper: the run exceeded its 1e-09 s wall-time limit "
+                                           rf"\(at t = .* s of {sc.t_start + sc.duration:g} s\)$"):
+        swarm.fly(sc, timeout=1e-9)
 
 
 def test_a_failing_run_becomes_a_row_on_the_worker_side():

@@ -126,6 +126,20 @@ def test_scene_has_corridor_cameras_and_named_drones():
     assert m.actuator(int(scene.actuators[3, 0])).name == "d3/thrust1"
 
 
+def test_a_single_flight_uses_the_step_and_gains_it_is_given_and_logs_only_what_it_models():
+    """fly_single (swarm track) at half the physics step tracks as well at twice the samples;
+    softer position gains track worse (measured 2.0 cm RMS on the 3 m/s figure-8, 5.7 cm at
+    half the bandwidth); without a disturbance the log has no motor or wind record."""
+    from swarm.world.tracker import TrackerGains
+    base, log = fly_single(F450, "figure8", 3.0, 4.0)
+    fine, fine_log = fly_single(F450, "figure8", 3.0, 4.0, physics_dt=0.001)
+    soft, _ = fly_single(F450, "figure8", 3.0, 4.0, gains=TrackerGains(pos_bandwidth=1.5))
+    assert len(fine_log["t"]) == 2 * len(log["t"]) == 4000 and fine_log["t"][-1] == pytest.approx(4.0)
+    assert abs(fine["rms_error_m"] - base["rms_error_m"]) < 0.1 * base["rms_error_m"]
+    assert soft["rms_error_m"] > 2 * base["rms_error_m"]
+    assert sorted(log) == ["ctrl", "pos", "ref", "t", "tilt_deg", "vel"]
+
+
 @pytest.mark.parametrize("path", ALL, ids=ALL_IDS)
 def test_wrench_mode_flies_like_the_actuators(path):
     """Large swarms apply the rotor wrench through xfrc_applied: the same flight as the motors."""

@@ -126,10 +126,11 @@ def test_scene_has_corridor_cameras_and_named_drones():
     assert m.actuator(int(scene.actuators[3, 0])).name == "d3/thrust1"
 
 
-def test_a_single_flight_uses_the_step_and_gains_it_is_given_and_logs_only_what_it_models():
+def test_a_single_flight_uses_the_step_gains_and_faults_it_is_given():
     """fly_single (swarm track) at half the physics step tracks as well at twice the samples;
     softer position gains track worse (measured 2.0 cm RMS on the 3 m/s figure-8, 5.7 cm at
-    half the bandwidth); without a disturbance the log has no motor or wind record."""
+    half the bandwidth); without a disturbance the log has no motor or wind record; a motor
+    fault strikes at its time on the reference's clock, on its rotor only."""
     from swarm.world.tracker import TrackerGains
     base, log = fly_single(F450, "figure8", 3.0, 4.0)
     fine, fine_log = fly_single(F450, "figure8", 3.0, 4.0, physics_dt=0.001)
@@ -138,6 +139,16 @@ def test_a_single_flight_uses_the_step_and_gains_it_is_given_and_logs_only_what_
     assert abs(fine["rms_error_m"] - base["rms_error_m"]) < 0.1 * base["rms_error_m"]
     assert soft["rms_error_m"] > 2 * base["rms_error_m"]
     assert sorted(log) == ["ctrl", "pos", "ref", "t", "tilt_deg", "vel"]
+    np.testing.assert_allclose(log["ref"][0], [0.0, 0.0, 2.0], atol=1e-12)  # step k flies the reference at k dt
+    hover, _ = fly_single(F450, "hover", 0.0, 1.0)
+    assert hover["saturation_fraction"] == 0.0  # no rotor at a bound: none counted
+    # a fault on drone 0 strikes at its time on the reference's clock (from 0), not before
+    from swarm.scenario import Disturbance, MotorFault
+    _, hit = fly_single(F450, "hover", 0.0, 2.0, disturbance=Disturbance(motor_faults=(MotorFault(0, 2, 0.5, 1.0),)))
+    before = np.arange(1000) * 0.002 < 1.0 - 1e-9  # the steps that start before t = 1 s
+    np.testing.assert_array_equal(hit["ctrl_delivered"][before], hit["ctrl"][before])
+    np.testing.assert_allclose(hit["ctrl_delivered"][~before, 2], 0.5 * hit["ctrl"][~before, 2], rtol=1e-12)
+    np.testing.assert_array_equal(hit["ctrl_delivered"][:, [0, 1, 3]], hit["ctrl"][:, [0, 1, 3]])
 
 
 @pytest.mark.parametrize("path", ALL, ids=ALL_IDS)

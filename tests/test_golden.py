@@ -337,6 +337,25 @@ def test_relabelled_agents_give_permuted_states(law):
 
 
 # ----------------------------------------------------------------------------- verdicts
+def test_wall_plane_crossings_by_hand():
+    """The loop's crossing check, one physics step: a drone crosses a wall's plane when it was
+    before it and is now at or past it (prev < x_wall <= x); touching the plane and leaving it
+    again, or going back through it, is no crossing; each drone's saturated steps are counted."""
+    from swarm.world.loop import _crossed
+    qpos = np.array([9.0, 1.0, 9.0, 1.5, 9.0, 2.5, 0.5])  # drone i's x at qpos[2 i + 1]; the last drone at 6
+    qpx = np.array([1, 3, 5, 6], dtype=np.int64)
+    prev = np.array([0.5, 1.0, 1.5, 2.5])
+    walls = np.array([1.0, 2.0])
+    hit = np.ones((2, 4), dtype=np.bool_)  # stale flags from an earlier step are overwritten
+    sat, steps = np.array([True, False, True, False]), np.array([3, 0, 0, 7], dtype=np.int64)
+    assert _crossed(qpos, qpx, prev, walls, hit, sat, steps)
+    assert hit.tolist() == [[True, False, False, False],   # drone 0 reaches x = 1 exactly; drone 1 left it
+                            [False, False, True, False]]   # drone 2 passes x = 2; drone 3 goes back past both
+    assert prev.tolist() == [1.0, 1.5, 2.5, 0.5] and steps.tolist() == [4, 0, 1, 7]
+    assert not _crossed(qpos, qpx, prev, walls, hit, sat, steps)  # no move: no crossing
+    assert not hit.any() and steps.tolist() == [5, 0, 2, 7]
+
+
 def test_passage_verdicts_by_hand():
     """Hand-written verdicts: drone 0 through the slit, 1 through the window, 2 crossed the plane
     outside both, 3 never crossed; a single-opening wall reports every crossing time."""

@@ -4,6 +4,7 @@ trackers, unfit models, the drone file's options in the world, the corridor."""
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import mujoco
@@ -124,6 +125,31 @@ def test_scene_has_corridor_cameras_and_named_drones():
     assert scene.n_drones == 7 and m.nu == 28
     assert {"slit-wall", "window-wall", "slot-wall"} <= set(scene.wall_of_geom.values())
     assert m.actuator(int(scene.actuators[3, 0])).name == "d3/thrust1"
+
+
+def test_a_single_flights_metrics_are_its_logs():
+    """swarm track's metrics from its own log: the RMS and max error after the first second (the
+    whole hover), the max tilt, which is the one the reference's acceleration asks for
+    (atan(|a_h| / (g + a_z)); measured within 3.1 deg of it on the 3 m/s figure-8, tilting to
+    44 deg), a saturated share (measured 2.3 %), the drone file, and a real-time factor no
+    larger than the test's own clock allows."""
+    from swarm.world.tracker import test_reference
+    t0 = time.perf_counter()
+    m, log = fly_single(F450, "figure8", 3.0, 4.0)
+    elapsed = time.perf_counter() - t0
+    err = np.linalg.norm(log["pos"] - log["ref"], axis=1)
+    after = log["t"] > 1.0
+    assert m["rms_error_m"] == pytest.approx(np.sqrt(np.mean(err[after] ** 2)), rel=1e-12)
+    assert m["max_error_m"] == pytest.approx(err[after].max(), rel=1e-12)
+    _, _, acc, _ = test_reference("figure8", log["t"] - 0.002, 3.0, np.array([0.0, 0.0, 2.0]))
+    asked = np.degrees(np.arctan2(np.linalg.norm(acc[:, :2], axis=1), 9.81 + acc[:, 2]))
+    assert np.abs(log["tilt_deg"] - asked)[after].max() < 5.0 and m["max_tilt_deg"] == log["tilt_deg"].max() > 40.0
+    assert 0.0 < m["saturation_fraction"] < 0.1
+    assert m["drone"] == str(load_drone(F450).path) and m["trajectory"] == "figure8" and m["finite"]
+    assert 4.0 / elapsed <= m["real_time_factor"] < 1e6
+    hover, hlog = fly_single(F450, "hover", 0.0, 2.0, start_ctrl=_kick(F450))  # knocked off its point at first
+    herr = np.linalg.norm(hlog["pos"] - hlog["ref"], axis=1)
+    assert hover["rms_error_m"] == pytest.approx(np.sqrt(np.mean(herr ** 2)), rel=1e-12)
 
 
 def test_a_single_flight_uses_the_step_gains_and_faults_it_is_given():

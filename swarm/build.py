@@ -87,8 +87,7 @@ def initial_states(sc: Scenario, rng: np.random.Generator) -> np.ndarray:
     return x0
 
 
-def make_planner(sc: Scenario, rng: np.random.Generator, dt: float | None = None,
-                 noise: float | None = None, gains: Gains | None = None,
+def make_planner(sc: Scenario, rng: np.random.Generator, dt: float | None = None, gains: Gains | None = None,
                  switching: str | None = None) -> Planner:
     """The scenario's planner; ``switching`` replaces ``[gains] switching`` (e.g. "explicit")."""
     sw = sc.gains.switching if switching is None else switching
@@ -96,7 +95,7 @@ def make_planner(sc: Scenario, rng: np.random.Generator, dt: float | None = None
     dt = sc.rates.planner_dt if dt is None else dt
     cfg = PlannerConfig(law=sc.law, dt=dt, switching=sw,
                         boundary_layer=sc.gains.boundary_layer if sw == "boundary" else 0.0,
-                        noise_sigma=sc.noise if noise is None else noise, packet_loss=comm.packet_loss,
+                        noise_sigma=sc.noise, packet_loss=comm.packet_loss,
                         comm_delay=int(round(comm.delay / dt)))
     gains = make_gains(sc) if gains is None else gains
     return Planner(sc.formation, sc.agent, gains, sc.schedule, initial_states(sc, rng), cfg, rng=rng,

@@ -75,6 +75,19 @@ def test_a_slit_too_low_for_anyone_blocks_all_and_records_each_drone_wall_pair_o
     assert all(c.geom.startswith("wall:slit-wall:") for c in res.wall_contacts)
 
 
+def test_a_finer_physics_step_flies_the_same_run():
+    """rates.physics_dt = 1 ms (the trackers every 2 steps, the planner every 4): MuJoCo steps
+    1 ms and the paper's first 2 s fly as at 2 ms (measured 0.8 mm max tracking error, 1.6 mm at
+    2 ms; 1 cm is over six times that)."""
+    import swarm
+    sc = swarm.load_scenario("paper", overrides={"duration": 2.0, "rates.physics_dt": 0.001})
+    sim = SwarmSim(sc, visual=False)
+    assert sim.model.opt.timestep == 0.001
+    res = simulate(sim)
+    m = res.metrics
+    assert m["max_tracking_error_m"] < 0.01 and m["wall_contacts"] == 0 and m["drone_contacts"] == 0
+
+
 def test_contact_records_read_either_geom_order():
     """MuJoCo lists a contact's geoms by geom type, then id, so drone 0 may be either geom: each
     drone-drone pair is one record (lower index first) and each drone-wall pair one record,

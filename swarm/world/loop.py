@@ -146,12 +146,11 @@ class SwarmSim:
     ``visual=False``: the world without what only shows (``build_scene``), for runs nobody renders.
     """
 
-    def __init__(self, sc: Scenario, drone: str | Path | None = None, noise: float | None = None,
-                 gains: TrackerGains = TrackerGains(), visual: bool = True):
+    def __init__(self, sc: Scenario, drone: str | Path | None = None, visual: bool = True):
         self.sc = sc
         self.rng = np.random.default_rng(sc.seed)
         self.drone: DroneModel = load_drone(drone or sc.drone)
-        self.planner = build.make_planner(sc, self.rng, noise=noise)
+        self.planner = build.make_planner(sc, self.rng)
         self.m = sc.agent.m
         pos0 = start_positions(sc)
         self.scene = build_scene(sc.corridor, self.drone.path, pos0, sc.rates.physics_dt, visual=visual)
@@ -161,7 +160,7 @@ class SwarmSim:
         self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         self.data = mujoco.MjData(self.model)
         self.n = self.scene.n_drones
-        self.tracker = Tracker(self.drone, self.n, gains)
+        self.tracker = Tracker(self.drone, self.n)
         self.state = DroneState(self.scene)
         self.k_plan = int(round(sc.rates.planner_dt / sc.rates.physics_dt))
         self.k_track = int(round(sc.rates.tracker_dt / sc.rates.physics_dt))

@@ -111,6 +111,10 @@ def _mutants(mutated: str) -> list[tuple[str, str, bool]]:
     return sorted(out, key=lambda t: (t[1], int(t[0].rpartition("_")[2])))
 
 
+# pytest in this process (no xdist workers: the plugins below must see the tests), quiet, no cache
+_QUIET = ["-n", "0", "-q", "--tb=no", "-p", "no:cacheprovider"]
+
+
 class _Stats:
     """pytest plugin: per test, the mutated functions it calls (trampolines in stats mode).
 
@@ -120,7 +124,7 @@ class _Stats:
     def __init__(self):
         import mutmut.mutation.trampoline as tr
         self.hits, self.current, self.seconds = {}, None, {}
-        self.setup_hits, self.shared = {}, {}
+        self.setup_hits, self.shared, self.in_setup = {}, {}, False
         tr.record_trampoline_hit = lambda name, caller=None: self._hit(name)
 
     def _hit(self, name):
@@ -240,7 +244,7 @@ def main(argv=None) -> int:
     if pid == 0:
         stats = _Stats()
         set_mutant_under_test("stats")
-        pytest.main([*a.tests, "-n", "0", "-q", "-p", "no:cacheprovider", "-m", "not render", "--tb=no"], plugins=[stats])
+        pytest.main([*a.tests, *_QUIET, "-m", "not render"], plugins=[stats])
         stats_file.write_text(json.dumps({"hits": {k: sorted(v) for k, v in stats.merged().items()},
                                           "seconds": stats.seconds}))
         os._exit(0)
@@ -281,7 +285,7 @@ def main(argv=None) -> int:
                 status = "no tests"
             else:
                 set_mutant_under_test(f"{modname}.{name}")
-                code = _pytest([*a.tests, "-n", "0", "-x", "-q", "--tb=no", "-p", "no:cacheprovider"],
+                code = _pytest([*a.tests, *_QUIET, "-x"],
                                [_Select(tests)], a.timeout)
                 set_mutant_under_test("")
                 status = {0: "survived", 1: "killed"}.get(code, code if code == "timeout" else f"error {code}")

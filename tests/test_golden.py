@@ -171,7 +171,6 @@ WALLS = {
 }
 
 
-
 def test_corridor_sides_ceiling_and_floor_bound_it_from_x_min_to_x_max():
     """MuJoCo ray casts from inside an off-centre corridor (x from 2 to 30): the side walls at
     y = +-width/2 and the ceiling at its height from x_min to x_max, nothing beside it outside
@@ -203,6 +202,7 @@ def test_corridor_sides_ceiling_and_floor_bound_it_from_x_min_to_x_max():
     for x in (1.95, 30.05):
         for v in ((0, 1, 0), (0, -1, 0), (0, 0, 1)):
             assert ray((x, 0.0, 1.0), v)[1] is None, (x, v)
+
 
 @pytest.mark.parametrize("name", list(WALLS))
 def test_physical_hole_is_the_declared_one(name):

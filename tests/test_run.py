@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import swarm
 from swarm import scenario
 from swarm.cli import main
 from swarm.world.loop import SwarmSim, simulate
@@ -64,7 +65,6 @@ def test_a_slit_too_low_for_anyone_blocks_all_and_records_each_drone_wall_pair_o
     """A 10 cm slit, lower than a drone: the leaders in front (drone 0 first, 6 m ahead of the
     rest) hit the slit's wall and nobody crosses it. Each drone's first touch of that wall is one
     contact record, drone 0's included."""
-    import swarm
     res = swarm.fly(swarm.load_scenario("paper", overrides={"world.corridor.wall[0].opening[0].height": 0.1,
                                                             "duration": 8.5}))
     slit = res.passage("flat-slit")
@@ -79,7 +79,6 @@ def test_a_finer_physics_step_flies_the_same_run():
     """rates.physics_dt = 1 ms (the trackers every 2 steps, the planner every 4): MuJoCo steps
     1 ms and the paper's first 2 s fly as at 2 ms (measured 0.8 mm max tracking error, 1.6 mm at
     2 ms; 1 cm is over six times that)."""
-    import swarm
     sc = swarm.load_scenario("paper", overrides={"duration": 2.0, "rates.physics_dt": 0.001})
     sim = SwarmSim(sc, visual=False)
     assert sim.model.opt.timestep == 0.001

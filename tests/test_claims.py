@@ -15,7 +15,8 @@ from swarm.planning.dynamics import GainError, Integrator, design_gains
 from swarm.planning.formation import follower_matrix
 from swarm.planning.lattice import lattice_formation
 from swarm.planning.maneuver import Keyframe, Schedule
-from swarm.planning.planner import Planner, PlannerConfig, desired_positions
+from swarm.planning.planner import Planner, PlannerConfig
+from swarm.planning.targets import desired_positions
 from conftest import PAPER_NB, PAPER_R
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -50,7 +51,7 @@ def test_claim_any_observable_output_with_observers_from_the_first_measurement(p
     pl = Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower1", dt=2e-3))
     eta0 = pl.eta[pl.inverse]  # original order
     np.testing.assert_allclose(eta0, (x0 @ ag.C.T) @ np.linalg.pinv(ag.C).T, atol=1e-12)
-    t, x, _ = pl.run(12.0, log_every=500)
+    t, x, _ = pl.simulate(12.0, log_every=500)[:3]
     err = np.linalg.norm(x[-1, :, 0] - desired_positions(fm, sch, t[-1:], 0)[0, 0], axis=-1)
     assert err.max() < 1e-3 and np.abs(x0[:, :3] - PAPER_R).max() > 0.5
 

@@ -21,7 +21,7 @@ import swarm
 from swarm.cli import main
 from swarm.planning.design import GRAVITY, DroneLimits, _min_duration
 from swarm.planning.maneuver import smoothstep
-from swarm.planning.planner import desired_positions
+from swarm.planning.targets import desired_positions
 from swarm.world.passages import clearance_in_opening
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -330,7 +330,7 @@ def test_relabelled_agents_give_permuted_states(law):
     for fm, x in ((fm_a, x0), (fm_b, x0[perm])):
         g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=1.5, c2=20.0, law=law)
         pl = Planner(fm, ag, g, sch, x, PlannerConfig(law=law, dt=2e-3))
-        out.append(pl.run(3.0, log_every=100)[1])
+        out.append(pl.simulate(3.0, log_every=100)[:3][1])
     a, b = out
     np.testing.assert_allclose(b, a[:, perm], atol=1e-9)
     assert np.abs(a[-1] - a[0]).max() > 0.5  # they moved

@@ -11,7 +11,7 @@ from swarm.planning import planner as planner_mod
 from swarm.planning.formation import follower_matrix, follower_shape
 from swarm.planning.maneuver import (Keyframe, Schedule, leader_targets, rotation_from_axis_angle,
                             rotation_from_rpy, smoothstep, to_derivatives)
-from swarm.planning.planner import desired_positions
+from swarm.planning.targets import desired_positions
 from conftest import PAPER_NB, PAPER_R
 
 

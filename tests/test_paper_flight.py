@@ -56,7 +56,7 @@ def test_distances_clearance_and_tracking_at_measured_baselines(flight):
 def test_planner_followers_stay_on_the_formation_during_the_maneuver(flight):
     """The planner's followers, which never see the maneuver, track their converged targets
     g_f throughout the shape changes: measured 2e-5 m (implicit switching); 1 mm is 50x that."""
-    from swarm.planning.planner import desired_positions
+    from swarm.planning.targets import desired_positions
     sc, log = flight.scenario, flight.log
     fol = list(sc.formation.followers)
     star = desired_positions(sc.formation, sc.schedule, log["plan_t"], 0)[0]  # at the planner's own clock

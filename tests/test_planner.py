@@ -6,7 +6,8 @@ import pytest
 from swarm.planning.dynamics import Integrator, design_gains
 from swarm.planning.formation import follower_matrix
 from swarm.planning.maneuver import Keyframe, Schedule, rotation_from_rpy
-from swarm.planning.planner import LAWS, Planner, PlannerConfig, desired_positions, formation_error
+from swarm.planning.planner import LAWS, Planner, PlannerConfig
+from swarm.planning.targets import desired_positions, formation_error
 from conftest import PAPER_NB, PAPER_R, PAPER_W
 
 
@@ -36,7 +37,7 @@ def _loop(m, law, seed, t_end=14.0, dt=1e-3, c2=20.0, leaders_on_reference=False
         d = desired_positions(fm, sch, np.array([0.0]), m - 1)[:, 0, :4]  # (m, 4, 3)
         x0[:4] = np.moveaxis(d, 0, 1).reshape(4, 3 * m)
     pl = Planner(fm, ag, g, sch, x0, PlannerConfig(law=law, dt=dt, switching=switching), rng=rng)
-    t, x, u = pl.run(t_end, log_every=50)
+    t, x, u = pl.simulate(t_end, log_every=50)[:3]
     err = np.linalg.norm(x[:, :, 0] - desired_positions(fm, sch, t, 0)[0], axis=-1)
     return fm, t, x, u, err
 
@@ -94,7 +95,7 @@ def test_linear_cost_sparse_coupling():
         assert sp.issparse(resp.lam)
         nnz = [pl._loop.w_val.size, resp.lam.nnz, resp.gam.nnz if sp.issparse(resp.gam) else np.count_nonzero(resp.gam)]
         per_agent.append(np.array(nnz) / n)
-        pl.run(0.02)
+        pl.simulate(0.02)[:3]
         assert np.isfinite(pl.X).all() and pl.relay_unconverged == 0
     ratio = per_agent[1] / per_agent[0]
     assert np.all(ratio < 1.3), ratio  # a dense map would grow 4x per agent from 100 to 400
@@ -107,7 +108,7 @@ def test_sparse_sigma_response_is_the_one_follower_at_a_time_probe(law, monkeypa
     disjoint. On a 40-agent lattice (fewer probes than followers, so probes are shared) they
     equal the maps probed one follower and one axis at a time, with no colouring."""
     from swarm.planning.lattice import lattice_formation
-    from swarm.planning.planner import _SigmaResponse
+    from swarm.planning.implicit import SigmaResponse as _SigmaResponse
     r, nb, leaders, w = lattice_formation(40, seed=1)
     fm = follower_matrix(r, nb, leaders, weights=w)
     ag = Integrator.positions(2)
@@ -177,10 +178,10 @@ def test_where_gauss_seidel_gives_up_the_exact_pivoting_flies_the_same(law, monk
     more sweeps and block principal pivoting solves the relay problem; the run is then the fused
     dense path's, which solves it exactly every step."""
     import scipy.sparse as sp
-    import swarm.planning.planner as planner_mod
+    import swarm.planning.implicit as implicit_mod
     solves = []  # the stage-wise path's (its Gamma is sparse; the fused path's is dense)
-    exact = planner_mod.relay_solve
-    monkeypatch.setattr(planner_mod, "relay_solve",
+    exact = implicit_mod.relay_solve
+    monkeypatch.setattr(implicit_mod, "relay_solve",
                         lambda gam, *a, **k: (sp.issparse(gam) and solves.append(1)) or exact(gam, *a, **k))
     (fused, stagewise), pl = _fused_then_stagewise(law, relay_max_sweeps=1)
     assert len(solves) > 0 and pl.relay_unconverged == 0  # the stage-wise path fell back to pivoting
@@ -190,13 +191,13 @@ def test_where_gauss_seidel_gives_up_the_exact_pivoting_flies_the_same(law, monk
 def test_every_relay_solve_that_hits_its_cap_is_counted(monkeypatch):
     """``relay_unconverged`` (the tests' check that the implicit step was solved) counts each
     step whose pivoting returned -1, and ``relay_pivots_max`` keeps the most iterations."""
-    import swarm.planning.planner as planner_mod
-    exact, calls = planner_mod.relay_solve, []
+    import swarm.planning.fused as fused_mod
+    exact, calls = fused_mod.relay_solve, []
 
     def capped(*args, **kwargs):
         calls.append(exact(*args, **kwargs))
         return -1 if len(calls) % 2 else calls[-1]
-    monkeypatch.setattr(planner_mod, "relay_solve", capped)
+    monkeypatch.setattr(fused_mod, "relay_solve", capped)
     fm, ag, g = _paper_gains(3)
     sch = _at_rest(3)
     pl = Planner(fm, ag, g, sch, np.random.default_rng(3).normal(size=(7, 9)), PlannerConfig(dt=2e-3))
@@ -285,11 +286,11 @@ def test_simulate_logs_the_start_every_kth_step_and_the_last():
     cfg = PlannerConfig(law="follower", dt=1e-3)
     np.testing.assert_allclose(Planner(fm, ag, g, sch, x0, cfg).simulate(0.105, log_every=10).t,
                                np.r_[np.arange(0, 0.1001, 0.01), 0.105], rtol=0, atol=1e-12)
-    every = Planner(fm, ag, g, sch, x0, cfg).run(0.02)  # log_every defaults to 1: each step
+    every = Planner(fm, ag, g, sch, x0, cfg).simulate(0.02)[:3]  # log_every defaults to 1: each step
     np.testing.assert_allclose(every[0], np.arange(21) * 1e-3, rtol=0, atol=1e-12)
     assert every[1].shape == (21, 7, 2, 3) and every[2].shape == (21, 7, 3)
     np.testing.assert_array_equal(Planner(fm, ag, g, sch, x0, cfg).simulate(0.02).t, every[0])
-    t, x, u = Planner(fm, ag, g, sch, x0, cfg).run(0.105, log_every=10)  # run logs as simulate does
+    t, x, u = Planner(fm, ag, g, sch, x0, cfg).simulate(0.105, log_every=10)[:3]  # log_every and the last step
     assert len(t) == len(x) == len(u) == 12 and t[-1] == pytest.approx(0.105, abs=1e-12)
 
 
@@ -437,7 +438,7 @@ def test_greedy_colouring_is_proper_on_graphs_that_need_many_colours():
     """The sigma-response probes share a column only between nodes that do not conflict: the
     colouring must be proper, also for cliques (K5 needs 5 colours) and random graphs."""
     import scipy.sparse as sp
-    from swarm.planning.planner import _greedy_colouring
+    from swarm.planning.implicit import greedy_colouring as _greedy_colouring
     rng = np.random.default_rng(3)
     graphs = [np.ones((5, 5), bool)] + [rng.random((12, 12)) < p for p in (0.2, 0.5, 0.8)]
     for g in graphs:

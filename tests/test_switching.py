@@ -20,8 +20,9 @@ from swarm.planning.dynamics import Integrator, c2_measured, design_gains, leade
 from swarm.planning.formation import FormationError, follower_matrix
 from swarm.planning.maneuver import Keyframe, Schedule, rotation_from_rpy, to_derivatives
 from swarm.planning.laws import relay_gauss_seidel
-from swarm.planning.planner import (LAWS, Planner, PlannerConfig, desired_positions, fastest_mode, formation_error,
-                                    formation_error_final, relay_solve)
+from swarm.planning.planner import LAWS, Planner, PlannerConfig, fastest_mode
+from swarm.planning.relay import relay_solve
+from swarm.planning.targets import desired_positions, formation_error, formation_error_final
 from conftest import PAPER_NB, PAPER_R, PAPER_W
 
 ORDERS = (1, 2, 3, 4, 5)
@@ -296,7 +297,7 @@ def test_gauss_seidel_settles_the_relay_problem_on_the_sparse_path():
     x0[:, :3] += np.random.default_rng(0).normal(scale=0.5, size=(70, 3))  # off the formation
     pl = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 4), x0, PlannerConfig(law="follower", dt=1e-3))
     assert pl._fused is None and pl._response is not None   # the stage-wise path
-    t, states, _ = pl.run(1.5, log_every=100)
+    t, states, _ = pl.simulate(1.5, log_every=100)[:3]
     assert pl.relay_pivots_max == 0 and pl.relay_unconverged == 0
     sw = np.abs(pl.simulate(1.6, log_every=1).switching) / pl.c2
     assert (sw > 1 - 1e-12).any() or np.abs(sw).max() > 0.1  # the switching is at work, not idle
@@ -362,7 +363,7 @@ def test_formation_error_on_one_snapshot_and_on_positions_only():
 
 
 def test_implicit_switching_refuses_a_step_whose_sigma_gain_is_not_negative():
-    from swarm.planning.planner import _require_negative_diagonal
+    from swarm.planning.relay import require_negative_diagonal as _require_negative_diagonal
     _require_negative_diagonal(np.array([-2.0, -1e-3]))
     with pytest.raises(ValueError, match=r"must be negative \(K B < 0\).*up to 0\.5.*lower dt"):
         _require_negative_diagonal(np.array([-1.0, 0.5]))

@@ -37,16 +37,86 @@ delivers (1 - fraction) of that (a rotor's thrust and its reaction torque, for p
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from math import exp
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
 from scipy.linalg import expm, solve_continuous_lyapunov
 
-from ..scenario import FEET, Disturbance, Wind
-from .drone import DroneModel
+if TYPE_CHECKING:  # annotations only: the scenario reads these dataclasses without loading MuJoCo
+    from .drone import DroneModel
 
-__all__ = ["STANDARD_AIR", "DragModel", "drag_model", "dryden_lengths", "Gusts", "Motors", "WindField", "Disturbances"]
+__all__ = ["Disturbance", "Wind", "MotorFault", "Comm", "FEET", "dryden_sigma",
+           "STANDARD_AIR", "DragModel", "drag_model", "dryden_lengths", "Gusts", "Motors", "WindField", "Disturbances"]
+
+# MIL-F-8785C low altitude: sigma_w = 0.1 W_20, sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4 (h in ft)
+FEET = 3.281  # ft per m
+
+
+def dryden_sigma(speed: float, altitude: float) -> tuple[float, float, float]:
+    """Gust standard deviations (x, y, z) in m/s for a mean wind ``speed`` (m/s) at ``altitude`` (m)."""
+    sw = 0.1 * speed
+    su = sw / (0.177 + 0.000823 * max(altitude, 0.0) * FEET) ** 0.4
+    return (su, su, sw)
+
+
+@dataclass(frozen=True)
+class Wind:
+    """Mean wind plus Dryden turbulence, acting on each drone through aerodynamic drag.
+
+    Dryden as RotorPy's ``DrydenGust``: a standard deviation per axis, scale lengths from the
+    altitude h (MIL-F-8785C low altitude, h in feet: L_z = h, L_x = L_y = h / (0.177 + 0.000823 h)^1.2),
+    one independent gust per drone, seeded by the scenario's seed."""
+
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s, mean wind in the world frame
+    sigma: tuple[float, float, float] = (0.0, 0.0, 0.0)     # m/s, standard deviation of the gusts per world axis
+    altitude: float = 0.0          # m, height that sets the Dryden scale lengths
+    airspeed: float = 1.0          # m/s, V of the Dryden filters (RotorPy's value): time constants L / V
+    drag: tuple[float, float, float] | None = None          # N s^2/m^2 per body axis; None: from the drone
+    linear_drag: tuple[float, float, float] | None = None   # N s/m per body axis; None: from the drone
+
+    @property
+    def enabled(self) -> bool:
+        return any(self.velocity) or any(self.sigma)
+
+
+@dataclass(frozen=True)
+class MotorFault:
+    """From time ``t`` one actuator of one drone delivers only (1 - fraction) of its command."""
+
+    drone: int          # the drone (agent index) whose actuator fails
+    rotor: int          # actuator index 0..3, in the drone file's order (a rotor for per-rotor drones)
+    fraction: float     # share of its thrust (ctrl) lost, 0..1
+    t: float            # s, paper time from which it is lost
+
+
+@dataclass(frozen=True)
+class Comm:
+    """Faults on the links a follower receives its neighbours' y_j, eta_j (or x_j) over."""
+
+    packet_loss: float = 0.0    # probability that a link loses a planner step's packet
+    delay: float = 0.0          # s, transport delay of every packet (a whole number of planner steps)
+
+    @property
+    def enabled(self) -> bool:
+        return self.packet_loss > 0 or self.delay > 0
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """``[disturbance]``: each part off by default; the tracker never sees any of them."""
+
+    wind: Wind = Wind()
+    motor_tau: float = 0.0                  # s, first-order lag of every actuator's ctrl (0: none)
+    motor_faults: tuple[MotorFault, ...] = ()
+    comm: Comm = Comm()
+
+    @property
+    def enabled(self) -> bool:
+        return self.wind.enabled or self.motor_tau > 0 or bool(self.motor_faults) or self.comm.enabled
+
 
 STANDARD_AIR = (1.204, 1.81e-5)  # kg/m^3 and Pa s: air at 20 C, sea level
 

@@ -13,12 +13,17 @@ g_f = -(Omega_ff^-1 Omega_fl (x) I) g_l, which they reach while a shape is held.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from ..planning.planner import desired_positions
-from ..scenario import Scenario, ScenarioError
+from ..planning.targets import desired_positions
+from ..scenario import ScenarioError
 from .drone import DroneModel
 from .tracker import TrackerGains
+
+if TYPE_CHECKING:  # the scenario is handed down; only its refusal class is needed at run time
+    from ..scenario import Scenario
 
 __all__ = ["preflight", "THRUST_HEADROOM"]
 

@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from ..scenario import Corridor, Wall
+from .corridor import Corridor, Wall
 from .drone import load_drone
 from .walls import opening_polygon, wall_pieces
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..scenario import Opening, Wall
+from .corridor import Opening, Wall
 
 __all__ = ["Piece", "opening_polygon", "wall_pieces"]
 

@@ -1,0 +1,91 @@
+"""``[disturbance]``: wind, motor lag, motor faults and communication faults; each off when absent."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..world.disturbance import Comm, Disturbance, MotorFault, Wind, dryden_sigma
+from .checks import Check, at_least, positive, within
+from .model import Rates
+from .reader import Reader
+
+__all__ = ["disturbance"]
+
+_ROTOR = Check("0 .. 3", lambda v: 0 <= v < 4, "must be an actuator index 0..3")
+_NONNEGATIVE = Check(">= 0 on every axis", lambda a: not np.any(a < 0), "must be >= 0 on every axis")
+
+
+def disturbance(dr: Reader, n: int, law: str, rates: Rates, altitude: float) -> Disturbance:
+    """``[disturbance]`` for ``n`` agents flown with ``law`` at ``rates``, ``altitude`` m (world.altitude)."""
+    wind = _wind(dr.sub("wind", doc="mean wind and Dryden gusts, acting through drag"), altitude)
+    mo = dr.sub("motor", doc="the actuators' lag")
+    tau = mo.get("tau", float, 0.0, check=at_least(0, "s"), doc="s, first-order lag of every actuator's ctrl (0: none)")
+    mo.finish()
+    drone = Check("an agent index, 0 .. agents - 1", lambda v: 0 <= v < n, lambda v: f"no drone {v} (there are {n})")
+    faults = []
+    for fr in dr.tables("motor_fault", doc="actuator faults, one table each"):
+        faults.append(MotorFault(
+            drone=fr.get("drone", int, check=drone, doc="the drone (agent index) whose actuator fails"),
+            rotor=fr.get("rotor", int, check=_ROTOR, doc="the actuator, in the drone file's order"),
+            fraction=fr.get("fraction", float, check=within(0, 1), doc="share of its thrust lost"),
+            t=fr.get("t", float, doc="s, paper time from which it is lost")))
+        fr.finish()
+    cm = dr.sub("comm", doc="faults on the links a follower receives its neighbours' outputs over")
+    comm = Comm(packet_loss=cm.get("packet_loss", float, 0.0, check=within(0, 1, open_high=True),
+                                   doc="probability that a link loses a planner step's packet"),
+                delay=cm.get("delay", float, 0.0, check=at_least(0, "s"), doc="s, transport delay of every packet"))
+    cm.require("delay", comm.delay, Check("a whole multiple of rates.planner_dt", _whole_steps(rates.planner_dt),
+                                          f"must be a whole multiple of rates.planner_dt ({rates.planner_dt} s)"))
+    if comm.enabled and law == "followerr":
+        raise cm.err("packet_loss" if comm.packet_loss > 0 else "delay",
+                     "communication faults apply to the laws follower, follower1 and rea (followerr's relative "
+                     "outputs are sensed, not received)")
+    cm.finish()
+    dr.finish()
+    return Disturbance(wind=wind, motor_tau=tau, motor_faults=tuple(faults), comm=comm)
+
+
+def _whole_steps(dt: float):
+    def ok(v: float) -> bool:
+        steps = v / dt
+        return not abs(steps - round(steps)) > 1e-9
+    return ok
+
+
+def _wind(wr: Reader, altitude: float) -> Wind:
+    """``[disturbance.wind]``: ``speed`` and ``direction_deg`` or ``velocity``; ``sigma``, Dryden
+    ``altitude`` and ``airspeed``; ``drag`` and ``linear_drag``."""
+    if wr.has("velocity") and (wr.has("speed") or wr.has("direction_deg")):
+        raise wr.err("velocity", "give either velocity or speed and direction_deg, not both")
+    given = wr.array("velocity", (3,), None, default_text="from speed and direction_deg",
+                     doc="m/s, the mean wind in the world frame (instead of speed and direction_deg)")
+    if given is not None:
+        vel = given
+    else:
+        speed = wr.get("speed", float, 0.0, check=at_least(0, "m/s"), doc="m/s, the mean wind, horizontal")
+        az = np.radians(wr.get("direction_deg", float, 90.0,
+                               doc="deg, azimuth the wind blows toward, from +x toward +y (90: a crosswind)"))
+        vel = speed * np.array([np.cos(az), np.sin(az), 0.0])
+        vel[np.abs(vel) < 1e-12 * speed] = 0.0  # a crosswind at 90 deg has no 6e-17 part along x
+    h = wr.auto_or("altitude", lambda: altitude, lambda k: wr.parse(k, float, positive), type_text="number",
+                   check=positive, default_text="world.altitude", doc="m, the height that sets the Dryden scale lengths")
+    sigma = wr.auto_or("sigma", lambda: dryden_sigma(float(np.hypot(vel[0], vel[1])), h),
+                       lambda k: _triple(wr, k), type_text="array of 3 numbers", check=_NONNEGATIVE,
+                       default_text="MIL-F-8785C low altitude, from the speed",
+                       doc="m/s, standard deviation of the Dryden gusts per world axis ([0, 0, 0]: none)")
+    drag = wr.auto_or("drag", lambda: None, lambda k: _triple(wr, k), type_text="array of 3 numbers",
+                      check=_NONNEGATIVE, default_text="the drone's inertia box in air",
+                      doc="N s^2/m^2, quadratic drag coefficient per body axis")
+    linear = wr.auto_or("linear_drag", lambda: None, lambda k: _triple(wr, k), type_text="array of 3 numbers",
+                        check=_NONNEGATIVE, default_text="the drone's inertia box in air",
+                        doc="N s/m, linear drag coefficient per body axis")
+    airspeed = wr.get("airspeed", float, 1.0, check=positive, doc="m/s, V of the Dryden filters (time constants L / V)")
+    wind = Wind(velocity=tuple(float(v) for v in vel), sigma=tuple(float(v) for v in sigma), altitude=float(h),
+                airspeed=airspeed, drag=drag, linear_drag=linear)
+    wr.finish()
+    return wind
+
+
+def _triple(rd: Reader, key: str) -> tuple[float, float, float]:
+    arr = rd.parse_array(key, (3,), _NONNEGATIVE)
+    return (float(arr[0]), float(arr[1]), float(arr[2]))

@@ -9,7 +9,6 @@ between hulls holds, judged by a second computation from the log.
 
 import re
 import tomllib
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -17,11 +16,11 @@ import pytest
 
 import swarm
 import swarm.fleet
+from swarm.scenario import ASSETS, SCENARIO_DIR
 from swarm.world.drone import load_drone
 
-ROOT = Path(__file__).resolve().parent.parent
-CRAZYFLIE_XML = ROOT / "assets" / "crazyflie.xml"
-LAB_TOML = ROOT / "assets" / "scenarios" / "lab.toml"
+CRAZYFLIE_XML = ASSETS / "crazyflie.xml"
+LAB_TOML = SCENARIO_DIR / "lab.toml"
 G = 9.81
 MAX_SPEED, MAX_ACCEL, CLEARANCE = 1.0, 2.0, 0.15  # the lab's limits: m/s, m/s^2, m
 
@@ -70,7 +69,7 @@ def test_lab_toml_is_the_fleet_design_of_lab_design():
     tables = tomllib.loads(LAB_TOML.read_text())
     arena = tables["world"]["corridor"]
     assert (arena["x_max"] - arena["x_min"], arena["width"], arena["height"], arena["ceiling"]) == (6.0, 4.0, 2.5, True)
-    paper = tomllib.loads((ROOT / "assets" / "scenarios" / "paper.toml").read_text())["formation"]
+    paper = tomllib.loads((SCENARIO_DIR / "paper.toml").read_text())["formation"]
     assert tables["formation"] == paper
     assert [w["thickness"] for w in arena["wall"]] == [0.02, 0.02]
 
@@ -97,8 +96,8 @@ def test_the_nominal_shape_kept_hits_the_slit_gate(tmp_path):
     """Every keyframe's shape replaced by the nominal: the 0.45 m tall formation meets the 0.6 m
     slit's board (flown until the slit is behind)."""
     text = LAB_TOML.read_text()
-    kept = re.sub(r"^shape = \[\[.*\]\]$", 'shape = "nominal"', text, flags=re.M)
-    kept = re.sub(r"^duration = .*$", "duration = 9.0", kept, flags=re.M)
+    kept = re.sub(r"^shape = \[\[.*\]\]$", 'shape = "nominal"', text, flags=re.MULTILINE)
+    kept = re.sub(r"^duration = .*$", "duration = 9.0", kept, flags=re.MULTILINE)
     assert kept != text and "shape = [[" not in kept
     path = tmp_path / "nominal.toml"
     path.write_text(kept)

@@ -59,6 +59,7 @@ TAKEOFF_HEIGHT = 0.5   # m, straight up from the floor
 TAKEOFF_TIME = 2.5     # s
 GOTO_TIME = 4.0        # s, from the take-off height to each trajectory's first point
 DURATION = {duration:.3f}     # s, the longest trajectory
+TIMESCALE = 1.0        # > 1 stretches the trajectories' time: slower, gentler first flights
 LAND_TIME = 4.0        # s
 
 
@@ -80,8 +81,8 @@ def main():
     for cf, traj in zip(cfs, trajectories):
         cf.uploadTrajectory(0, 0, traj)
     time_helper.sleep(1.0)
-    allcfs.startTrajectory(0, timescale=1.0, relative=False)
-    time_helper.sleep(DURATION + 1.0)
+    allcfs.startTrajectory(0, timescale=TIMESCALE, relative=False)
+    time_helper.sleep(DURATION * TIMESCALE + 1.0)
     allcfs.land(targetHeight=0.03, duration=LAND_TIME)
     time_helper.sleep(LAND_TIME + 0.5)
 

@@ -21,7 +21,7 @@ from swarm.errors import UsageError
 from swarm.world.loop import simulate
 
 NAMES = [f"cf{i}" for i in range(1, 8)]
-HEADER = "duration," + ",".join(f"{axis}^{k}" for axis in "x y z yaw".split() for k in range(8))
+HEADER = "duration," + ",".join(f"{axis}^{k}" for axis in ("x", "y", "z", "yaw") for k in range(8))
 MAX_SPEED, MAX_ACCEL = 1.0, 2.0      # the lab's limits: m/s, m/s^2
 ONE_LINE = re.compile(r"^[^\n]+$")
 
@@ -140,6 +140,20 @@ def test_fly_py_takes_off_goes_to_the_start_uploads_starts_together_and_lands(ex
     assert any(k.arg == "relative" and k.value.value is False for k in start.keywords)  # the arena's frame
     assert ast.literal_eval(next(a.value for a in tree.body if isinstance(a, ast.Assign)
                                  and a.targets[0].id == "NAMES")) == NAMES
+
+
+def test_a_run_folder_exports_the_same_files_as_its_result(lab, export, tmp_path):
+    out, paths = export
+    lab.save(tmp_path / "run")
+    again = swarm.fleet.export_crazyswarm(tmp_path / "run", tmp_path / "again")
+    assert [p.read_text() for p in again] == [p.read_text() for p in paths]
+
+
+def test_a_folder_holding_another_exports_drones_is_refused(lab, tmp_path):
+    (tmp_path / "cf9.csv").write_text(HEADER + "\n")
+    with pytest.raises(UsageError, match=r"holds cf9\.csv of another export.*empty folder") as exc:
+        swarm.fleet.export_crazyswarm(lab, tmp_path)
+    assert ONE_LINE.match(str(exc.value)) and sorted(p.name for p in tmp_path.iterdir()) == ["cf9.csv"]
 
 
 # ----------------------------------------------------------------------------- the round trip

@@ -120,7 +120,10 @@ def fit_run(run, fleet: DroneClass = CRAZYFLIE, tol: FitTolerance = FIT) -> list
     """One :class:`Trajectory` per drone, fitted to its reference from the run (a FlightResult or a
     run folder), time 0 at the scenario's t_start; raises :class:`UsageError` (one line) for what
     :func:`export_crazyswarm` refuses."""
-    r = _load_run(run)
+    return _fit(_load_run(run), fleet, tol)
+
+
+def _fit(r: _Run, fleet: DroneClass, tol: FitTolerance) -> list[Trajectory]:
     _check_class(r, fleet)
     t, pos, vel = _start_and_samples(r)
     out = []
@@ -152,13 +155,18 @@ def export_crazyswarm(result_or_run_dir, out_dir: str | os.PathLike, fleet: Dron
     class's speed and acceleration, and has 2 to 31 pieces. Raises :class:`UsageError` with one
     line for a run of another drone class, a failed run, a reference beyond the limits, or a drone
     that needs more than 31 pieces; nothing is written then."""
-    trajs = fit_run(result_or_run_dir, fleet)
-    r = _load_run(result_or_run_dir)
-    _, pos, _ = _start_and_samples(r)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out}: is a file, not a folder")
+    r = _load_run(result_or_run_dir)
+    trajs = _fit(r, fleet, FIT)
     names = drone_names(len(trajs))
+    stale = sorted(p.name for p in out.glob("cf*.csv") if re.fullmatch(r"cf[0-9]+", p.stem) and p.stem not in names) \
+        if out.is_dir() else []
+    if stale:
+        raise UsageError(f"{out}: holds {', '.join(stale)} of another export, which a reader would take for "
+                         f"drones of this one: export into an empty folder")
+    _, pos, _ = _start_and_samples(r)
     files = {f"{n}.csv": csv_text(tr) for n, tr in zip(names, trajs)}
     files["crazyflies.yaml"] = crazyflies_yaml(names, pos[0], fleet)
     files["fly.py"] = fly_script(names, max(tr.duration for tr in trajs), r.scenario.name)

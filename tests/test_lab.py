@@ -85,6 +85,27 @@ def test_the_designed_references_keep_the_lab_limits_with_room():
     assert np.linalg.norm(d[2], axis=-1).max() <= 0.9 * MAX_ACCEL * (1 + 1e-3)
 
 
+def test_the_designs_speed_and_acceleration_caps_give_the_closed_form_durations():
+    """The smoothstep of degree 9 peaks at s' = 2.4609375 (tau = 1/2): a speed change dv within an
+    acceleration cap A lasts dv s'/A; a sideways move D from rest within a speed cap V lasts D s'/V
+    (here longer than the acceleration cap's sqrt(D max|s''| / A)); at the speed cap along x no
+    sideways move fits at all."""
+    from swarm.planning.design import DroneLimits, _min_duration
+    from swarm.planning.design.timing import _TAU
+    from swarm.planning.maneuver import smoothstep
+    s = smoothstep(4)
+    deriv, caps = (s.deriv(1)(_TAU), s.deriv(2)(_TAU)), (0.9, 1.8, s(_TAU))
+    env = DroneLimits(radius=0.06, max_thrust_accel=0.6 / 0.028, max_tilt_deg=70.0).envelope()
+    at_rest = np.zeros((7, 3))
+    h, why = _min_duration(at_rest, at_rest, 0.0, 0.5, env, deriv, caps)
+    assert h == pytest.approx(0.5 * 2.4609375 / 1.8, rel=1e-6) and why == "acceleration"
+    aside = at_rest + [0.0, 1.0, 0.0]
+    h, why = _min_duration(at_rest, aside, 0.0, 0.0, env, deriv, caps)
+    assert h == pytest.approx(2.4609375 / 0.9, rel=1e-6) and why == "speed"
+    assert _min_duration(at_rest, aside, 0.0, 0.0, env, deriv)[0] < 1.0  # the drone alone allows far quicker
+    assert _min_duration(at_rest, aside, 0.9, 0.9, env, deriv, caps) == (np.inf, "speed")
+
+
 # ----------------------------------------------------------------------------- flights
 @pytest.fixture(scope="module")
 def lab():

@@ -12,6 +12,7 @@ nav:
   - Maneuver design: design.md
   - Disturbances and sweeps: disturbances.md
   - Video and figures: media.md
+  - From simulation to a fleet: lab.md
   - Benchmarks: benchmarks.md
   - Development: development.md
   - Reference:

@@ -13,15 +13,46 @@ Layers, each a folder:
   planning/  the paper's method, pure numerics (formation, maneuver, dynamics, planner, lattice);
   world/     MuJoCo: drone models, the corridor scene, trackers, passages, the physics loop;
   media/     off-screen video and figures.
-At the top: the scenario schema (scenario), scenario -> planner (build), this API (api) and the
-`swarm` command (cli).
+At the top: the scenario schema (scenario), scenario -> planner and world (build), this API (api),
+its results (results) and the `swarm` command (cli).
+
+The names below are imported on first use (PEP 562), so ``import swarm`` loads nothing heavy and
+each command loads only the layers it runs.
 """
 
-from .api import Contact, FlightResult, Passage, PlanResult, design, designed_toml, fly, load_scenario, plan
-from .errors import UsageError
-from .scenario import Scenario, ScenarioError
-from .sweep import SweepResult, sweep
+from typing import TYPE_CHECKING
 
-__all__ = ["load_scenario", "design", "designed_toml", "fly", "plan", "sweep", "FlightResult", "PlanResult", "Passage",
-           "Contact", "SweepResult", "Scenario", "ScenarioError", "UsageError"]
 __version__ = "0.1.0"
+
+if TYPE_CHECKING:  # for type checkers and the API docs; at run time each name loads on first use
+    from .api import design, designed_toml, fly, load_scenario, plan
+    from .errors import SwarmError, UsageError
+    from .results import FlightResult, PlanMetrics, PlanResult
+    from .scenario import Scenario, ScenarioError
+    from .sweeps import SweepResult, sweep
+    from .world.records import Contact, FlightMetrics, Passage
+
+# public name -> the module that defines it
+_NAMES = {
+    "load_scenario": "api", "design": "api", "designed_toml": "api", "fly": "api", "plan": "api",
+    "sweep": "sweeps", "SweepResult": "sweeps",
+    "FlightResult": "results", "PlanResult": "results", "PlanMetrics": "results",
+    "FlightMetrics": "world.records", "Passage": "world.records", "Contact": "world.records",
+    "Scenario": "scenario", "ScenarioError": "scenario",
+    "SwarmError": "errors", "UsageError": "errors",
+}
+
+__all__ = list(_NAMES)
+
+
+def __getattr__(name: str):
+    if name in _NAMES:
+        import importlib
+        value = getattr(importlib.import_module(f".{_NAMES[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'swarm' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

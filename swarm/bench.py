@@ -36,7 +36,7 @@ def bench_planner() -> None:
         pl = build.make_planner(sc, np.random.default_rng(0), dt=dt)
         pl.step()  # warm-up: loads the compiled kernels (a one-off per process)
         t0 = time.perf_counter()
-        pl.run(pl.t + 20.0, log_every=1000)
+        pl.simulate(pl.t + 20.0, log_every=1000)
         w = time.perf_counter() - t0
         print(f"planner paper (7 agents, m=4, 20 s at {dt * 1e3:.0f} ms): {w:.2f} s wall, {20 / w:.1f}x real time")
     for n in (70, 700):
@@ -49,7 +49,7 @@ def bench_planner() -> None:
         p = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 4), x0, PlannerConfig(law="follower", dt=1e-3))
         p.step()  # warm-up
         t0 = time.perf_counter()
-        p.run(2.0, log_every=1000)
+        p.simulate(2.0, log_every=1000)
         wall = time.perf_counter() - t0
         print(f"planner lattice ({n} agents, m=4, law follower, 2 s at 1 ms): {wall:.2f} s wall, "
               f"{2 / wall:.2f}x real time, {wall / 2000 / n * 1e6:.2f} us per agent-step")
@@ -58,7 +58,7 @@ def bench_planner() -> None:
 def bench_physics() -> None:
     import mujoco
     from .world.drone import load_drone
-    from .world.loop import DroneState
+    from .world.state import DroneState
     from .world.scene import build_scene
     from .world.tracker import Reference, Tracker
     dm = load_drone(scenario.ASSETS / "quadrotor.xml")
@@ -89,15 +89,15 @@ def bench_run(reps: int = 3) -> None:
     """Whole scenarios in physics, median of ``reps``; MuJoCo's ``mj_step`` alone on the same
     world (no tracker, no planner) for comparison."""
     import mujoco
-    from .world.loop import SwarmSim, simulate
+    from .world.loop import simulate
     for name in ("paper", "swarm70"):
         sc = scenario.load(name)
-        simulate(SwarmSim(replace(sc, duration=0.1), visual=False))  # warm-up: loads the compiled kernels
+        simulate(build.make_sim(replace(sc, duration=0.1), visual=False))  # warm-up: loads the compiled kernels
         rtf = []
         for _ in range(reps):
-            res = simulate(SwarmSim(sc, visual=False))
+            res = simulate(build.make_sim(sc, visual=False))
             rtf.append(res.metrics["real_time_factor"])
-        sim = SwarmSim(sc, visual=False)
+        sim = build.make_sim(sc, visual=False)
         steps = int(round(sc.duration / sc.rates.physics_dt))
         t0 = time.perf_counter()
         for _ in range(steps):
@@ -113,7 +113,7 @@ def bench_sweep(runs: int = 16) -> None:
     """``swarm.sweep`` of ``runs`` whole ``paper`` flights on a LocalCluster of 1, then 2 workers:
     runs per minute of the whole call (the cluster's start and the workers' imports included) and in
     the steady state (the runs' own wall times, summed, over the workers)."""
-    from .sweep import sweep
+    from .sweeps import sweep
     rate = {}
     for workers in (1, 2):
         with tempfile.TemporaryDirectory() as d:
@@ -137,7 +137,7 @@ def bench_render() -> None:
         runs = []
         for _ in range(3):  # this VM is noisy: the median of three clips
             with tempfile.TemporaryDirectory() as d:
-                runs.append(render_scenario(sc, Path(d) / "b.mp4", width=w, height=h, fps=30, quality=quality,
+                runs.append(render_scenario(sc, Path(d) / "b.mp4", make_sim=build.make_sim, width=w, height=h, fps=30, quality=quality,
                                             duration=10.0, progress=False))
         steady = sorted(r["fps_steady"] for r in runs)
         mid = sorted(runs, key=lambda r: r["fps_steady"])[1]
@@ -146,7 +146,7 @@ def bench_render() -> None:
               f"start-up; physics, encoding and visibility measure included)")
     for camera in ("chase", "opening"):  # the whole demo: its time, and what each view showed
         with tempfile.TemporaryDirectory() as d:
-            res = render_scenario(sc, Path(d) / "demo.mp4", camera=camera, width=1280, height=720, fps=30,
+            res = render_scenario(sc, Path(d) / "demo.mp4", make_sim=build.make_sim, camera=camera, width=1280, height=720, fps=30,
                                   progress=False)
         print(f"render whole paper demo, {camera}, 1280x720 30 fps ({res['frames']} frames): "
               f"{res['wall_time_s']:.1f} s wall")

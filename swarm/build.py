@@ -1,27 +1,30 @@
-"""Glue from a scenario to the planner objects (gains, initial states, planner)."""
+"""Glue from a scenario to the objects that fly it: gains, initial states, the planner, the world.
+
+The layers below never read a scenario file: this module builds the planner
+(:mod:`swarm.planning`) and the MuJoCo scene (:mod:`swarm.world`) from a :class:`Scenario` and
+hands both to the physics loop (:func:`make_sim`).
+"""
 
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .planning.dynamics import (C2_MARGIN, GainError, Gains, Integrator, c2_measured, design_gains,
                                 leader_transient_sup)
 from .planning.maneuver import to_derivatives
-from .planning.planner import Planner, PlannerConfig, desired_positions
+from .planning.planner import Planner, PlannerConfig
+from .planning.targets import desired_positions
 from .scenario import Scenario, ScenarioError
+from .seeds import stream
 
-__all__ = ["with_order", "make_gains", "initial_states", "make_planner", "gamma_m", "leader_input_sup", "stream"]
+if TYPE_CHECKING:
+    from .world.loop import SwarmSim
 
-# the disturbances' random streams, apart from the planner's (noise, initial errors: default_rng(seed)),
-# so that switching a disturbance on leaves the noise of a seed as it was
-STREAMS = {"comm": 1, "wind": 2}
-
-
-def stream(seed: int, part: str) -> np.random.Generator:
-    """The random generator of a disturbance ``part`` ("comm", "wind") for the scenario's ``seed``."""
-    return np.random.default_rng([seed, STREAMS[part]])
+__all__ = ["with_order", "make_gains", "initial_states", "make_planner", "gamma_m", "leader_input_sup",
+           "start_positions", "make_sim"]
 
 
 def with_order(sc: Scenario, order: int | None) -> Scenario:
@@ -100,3 +103,26 @@ def make_planner(sc: Scenario, rng: np.random.Generator, dt: float | None = None
     gains = make_gains(sc) if gains is None else gains
     return Planner(sc.formation, sc.agent, gains, sc.schedule, initial_states(sc, rng), cfg, rng=rng,
                    comm_rng=stream(sc.seed, "comm"))
+
+
+def start_positions(sc: Scenario) -> np.ndarray:
+    """World positions (N, 3) of the drones at the start (their first reference, or the floor)."""
+    p = desired_positions(sc.formation, sc.schedule, np.array([sc.t_start]), 0)[0, 0]
+    pos = sc.length_scale * p + [0, 0, sc.altitude]
+    if sc.start == "ground":
+        pos[:, 2] = 0.1
+    return pos
+
+
+def make_sim(sc: Scenario, visual: bool = True, gains: Gains | None = None) -> "SwarmSim":
+    """The physics loop of ``sc``: its drone model, its planner (seeded ``default_rng(sc.seed)``),
+    its scene with the drones at :func:`start_positions`, and the wind's stream. ``visual=False``
+    leaves out what only shows (``build_scene``), for runs nobody renders."""
+    from .world.drone import load_drone  # the world loads MuJoCo: only when flying
+    from .world.loop import SwarmSim
+    from .world.scene import build_scene
+    drone = load_drone(sc.drone)
+    planner = make_planner(sc, np.random.default_rng(sc.seed), gains=gains)
+    start = start_positions(sc)
+    scene = build_scene(sc.corridor, drone.path, start, sc.rates.physics_dt, visual=visual)
+    return SwarmSim(sc, drone, planner, scene, start, stream(sc.seed, "wind"))

@@ -1,6 +1,6 @@
-"""The ``swarm`` command. ``main(argv) -> int``; tests call it directly.
+"""swarm: fly a quadrotor swarm through narrow passages in formation (Fang & Xie's planner, MuJoCo physics).
 
-Exit status: 0 success, 1 the run completed but missed its success criteria, 2 bad input
+``main(argv) -> int`` is the ``swarm`` command; tests call it directly. Exit status: 0 success, 1 the run completed but missed its success criteria, 2 bad input
 (one line on stderr naming the problem, never a traceback).
 The world and media layers are imported inside the commands that use them: ``MUJOCO_GL`` must be
 settled before MuJoCo is first imported (``render``), and the planner-only commands then start
@@ -22,25 +22,17 @@ from pathlib import Path
 
 import numpy as np
 
-from . import build, scenario
-from .errors import UsageError
-from .api import check_flight, design, designed_toml, fly, output_dir, output_file, plan
-from .io import _clean, atomic_path, write_json, write_npz
+from . import __version__, build, rules, scenario
+from .api import check_flight, design, designed_toml, fly, plan
+from .errors import SwarmError, UsageError
+from .io import atomic_path, output_dir, output_file, to_plain, write_json, write_npz
 from .media.gl import GLError, select_gl
 from .media.render import check_options, render_scenario, visibility_lines
-from .planning.dynamics import GainError
-from .planning.formation import FormationError
-from .planning.maneuver import ManeuverError
-from .scenario import ScenarioError
 
 __all__ = ["main"]
 
 
-def _input_errors() -> tuple[type[Exception], ...]:
-    errs = [ScenarioError, FormationError, GainError, ManeuverError, UsageError, GLError, FileNotFoundError]
-    if "swarm.world.drone" in sys.modules:  # loaded by the commands that fly
-        errs.append(sys.modules["swarm.world.drone"].DroneModelError)
-    return tuple(errs)
+_INPUT_ERRORS = (SwarmError, GLError, FileNotFoundError)  # every refusal the library makes, and a missing file
 
 
 class _Parser(argparse.ArgumentParser):
@@ -50,29 +42,35 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{message} (see {self.prog} --help)")
 
 
-def _checked(kind, test, need: str):
-    """An argparse type: ``kind(text)`` that passes ``test``, else 'must be NEED'."""
+def _checked(rule: rules.Rule):
+    """An argparse type from a rule: the word parsed and checked, else 'must be NEED'."""
     def convert(text: str):
         try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {'a whole number' if kind is int else 'a number'}") from None
-        if not test(value):
-            raise argparse.ArgumentTypeError(f"{text!r}: must be {need}")
-        return value
+            return rule.parse(text)
+        except UsageError:
+            kind = "a whole number" if rule.kind is int else "a number"
+            try:
+                rule.kind(text)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {rule.need}") from None
     return convert
 
 
-_ORDER = _checked(int, lambda v: 1 <= v <= 8, "between 1 and 8")
-_SEED = _checked(int, lambda v: 0 <= v < 2 ** 63, ">= 0")
-_POSITIVE = _checked(float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")
-_NONNEGATIVE = _checked(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
-_COUNT = _checked(int, lambda v: v > 0, "a whole number > 0")
+_ORDER = _checked(rules.ORDER)
+_SEED = _checked(rules.SEED)
+_POSITIVE = _checked(rules.Rule("value", float, "a finite number > 0", lambda v: math.isfinite(v) and v > 0))
+_NONNEGATIVE = _checked(rules.Rule("value", float, "a finite number >= 0", lambda v: math.isfinite(v) and v >= 0))
+_COUNT = _checked(rules.COUNT)
+_WHOLE = _checked(rules.Rule("value", int, "a whole number >= 0", lambda v: v >= 0))
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="swarm", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="cmd", required=True)
+    p = _Parser(prog="swarm", description=__doc__.splitlines()[0].removeprefix("swarm: "),
+                epilog="swarm COMMAND --help describes each command. Exit status: 0 success, 1 a run that missed "
+                       "its success criteria, 2 bad input (one line on stderr).")
+    p.add_argument("--version", action="version", version=f"swarm {__version__}")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
 
@@ -131,7 +129,7 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--duration", type=_POSITIVE, default=None, help="render only S seconds (from --start)")
     rd.add_argument("--start", type=_NONNEGATIVE, default=0.0,
                     help="skip the first S seconds of the video (flown, not drawn)")
-    rd.add_argument("--measure-every", type=_checked(int, lambda v: v >= 0, "a whole number >= 0"), default=None,
+    rd.add_argument("--measure-every", type=_WHOLE, default=None,
                     metavar="K",
                     help="visibility: segmentation pass every K-th frame (default: 3 a second of video; 0: none)")
     rd.add_argument("--drone", default=None)
@@ -168,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
             args = _parser().parse_args(argv)
             cmd = f"swarm {args.cmd}"
             return _COMMANDS[args.cmd](args)
-    except _input_errors() as exc:
+    except _INPUT_ERRORS as exc:
         print(f"{cmd}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except RuntimeWarning as exc:
@@ -214,7 +212,7 @@ def _check(args) -> int:
     gains = build.make_gains(sc)
     rep = check_report(sc, gains)
     if args.json:
-        print(json.dumps(_clean(rep), indent=2))
+        print(json.dumps(to_plain(rep), indent=2))
         return 0
     np.set_printoptions(precision=4, suppress=True, linewidth=120)
     fm = sc.formation
@@ -302,12 +300,11 @@ def _run_planner(sc, out: Path, args) -> int:
 
 
 def _scene(args) -> int:
-    from .world.loop import start_positions
     from .world.scene import build_scene
     sc = _load(args)
     xml = output_file(args.xml, "MJCF file")
     drone = args.drone or sc.drone
-    scene = build_scene(sc.corridor, drone, start_positions(sc), sc.rates.physics_dt, thrust_mode="actuators")
+    scene = build_scene(sc.corridor, drone, build.start_positions(sc), sc.rates.physics_dt, thrust_mode="actuators")
     with atomic_path(xml) as tmp:
         tmp.write_text(scene.spec.to_xml())
     for note in scene.notes:
@@ -317,7 +314,7 @@ def _scene(args) -> int:
 
 
 def _track(args) -> int:
-    from .world.loop import fly_single
+    from .world.single import fly_single
     drone = args.drone or str(scenario.ASSETS / "quadrotor.xml")
     duration = args.duration or {"hover": 5.0, "step": 4.0}.get(args.trajectory, 12.0)
     out = output_dir(args.out)
@@ -344,7 +341,7 @@ def _render(args) -> int:
     if args.drone is not None:
         sc = replace(sc, drone=Path(args.drone).resolve())
     check_flight(sc)  # here: the render worker's errors would come back as a bare message
-    res = render_scenario(sc, out, camera=args.camera, width=args.width, height=args.height, fps=args.fps,
+    res = render_scenario(sc, out, make_sim=build.make_sim, camera=args.camera, width=args.width, height=args.height, fps=args.fps,
                           quality=args.quality, duration=args.duration, start=args.start,
                           measure_every=args.measure_every)
     print(f"wrote {out}: {res['frames']} frames in {res['wall_time_s']:.1f} s ({res['fps_rendered']:.1f} frames/s, "
@@ -370,7 +367,7 @@ def _plot(args) -> int:
 
 
 def _sweep(args) -> int:
-    from .sweep import parse_vary, sweep
+    from .sweeps import parse_vary, sweep
     vary = [parse_vary(v) for v in args.vary]
     overrides = dict(scenario.parse_override(o) for o in args.set or ())
     try:

@@ -4,7 +4,7 @@ This module imports nothing, so every layer may use it without reaching into ano
 refusal's message names the thing and the reason in one line; the CLI prints it and exits 2.
 """
 
-__all__ = ["SwarmError", "UsageError", "PlannerError"]
+__all__ = ["SwarmError", "UsageError", "PlannerError", "ScenarioError"]
 
 
 class SwarmError(ValueError):
@@ -18,3 +18,7 @@ class UsageError(SwarmError):
 
 class PlannerError(SwarmError):
     """A planner configuration the paper's closed loop cannot run as asked (law, step, switching)."""
+
+
+class ScenarioError(SwarmError):
+    """A scenario cannot be run as written; the message is ``FILE: key: reason``."""

@@ -1,4 +1,5 @@
-"""Atomic output files: write to a temporary name in the same folder, then rename."""
+"""Output files: the rules for where they may go, and atomic writes (a temporary name in the
+same folder, renamed only on success), so nothing half-written is left under a final name."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_path", "write_json", "write_npz"]
+from .errors import UsageError
+
+__all__ = ["atomic_path", "write_json", "write_npz", "output_dir", "output_file", "to_plain"]
 
 
 @contextmanager
@@ -31,13 +34,15 @@ def atomic_path(final: str | os.PathLike, suffix: str = ""):
             os.unlink(tmp)
 
 
-def _clean(obj):
+def to_plain(obj):
+    """``obj`` as JSON can hold it: numpy scalars and arrays as numbers and lists, dict keys as
+    strings, non-finite floats as their names ("inf", "nan")."""
     if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): to_plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [to_plain(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
+        return to_plain(obj.tolist())
     if isinstance(obj, (np.floating, float)):
         v = float(obj)
         return v if np.isfinite(v) else str(v)
@@ -50,9 +55,34 @@ def _clean(obj):
 
 def write_json(path, data: dict) -> None:
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(_clean(data), indent=2) + "\n")
+        tmp.write_text(json.dumps(to_plain(data), indent=2) + "\n")
 
 
 def write_npz(path, **arrays) -> None:
     with atomic_path(path, suffix=".npz") as tmp:
         np.savez_compressed(tmp, **arrays)
+
+
+def output_dir(directory: str | os.PathLike) -> Path:
+    """``directory``, created if needed; refused when it names an existing file (or lies under one)."""
+    out = Path(directory)
+    if str(directory) == "":
+        raise UsageError("output folder '': give a folder name")
+    for p in (out, *out.parents):
+        if p.exists() and not p.is_dir():
+            raise UsageError(f"{out}: {p} is a file, not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def output_file(path: str | os.PathLike, what: str = "output file") -> Path:
+    """``path`` for a file to be written: refused when it is an existing folder or lies under a file."""
+    out = Path(path)
+    if str(path) == "":
+        raise UsageError(f"{what} '': give a file name")
+    if out.is_dir():
+        raise UsageError(f"{out}: is a folder; give a file name for the {what}")
+    for p in out.parents:
+        if p.exists() and not p.is_dir():
+            raise UsageError(f"{out}: {p} is a file, not a folder")
+    return out

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 import swarm
+import swarm.io
+import swarm.results
 from swarm.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -123,7 +125,7 @@ def test_check_takes_set(capsys):
 
 def test_saved_scenario_loads_back_the_same(tmp_path):
     sc = swarm.load_scenario("paper", overrides={SLIT_WIDTH: 11.0})
-    swarm.api.save_scenario(sc, tmp_path / "scenario.toml")
+    swarm.results.save_scenario(sc, tmp_path / "scenario.toml")
     back = swarm.load_scenario(tmp_path / "scenario.toml")
     assert back.name == "paper" and back.corridor == sc.corridor and back.drone == sc.drone
     np.testing.assert_array_equal(back.formation.omega_f, sc.formation.omega_f)
@@ -142,7 +144,7 @@ def test_fly_refuses_bad_arguments(tmp_path):
     f = tmp_path / "afile"
     f.write_text("x")
     with pytest.raises(swarm.UsageError, match="is a file"):
-        swarm.api.output_dir(f / "sub")
+        swarm.io.output_dir(f / "sub")
 
 
 def test_default_run_dir_stays_under_runs():

@@ -90,8 +90,8 @@ def test_file_that_is_not_utf8(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, match", [
-    (["run", "--order", "0"], r"--order: '0': must be between 1 and 8"),
-    (["run", "--seed", "-1"], r"--seed: '-1': must be >= 0"),
+    (["run", "--order", "0"], r"--order: '0': must be a whole number between 1 and 8"),
+    (["run", "--seed", "-1"], r"--seed: '-1': must be a whole number >= 0 \(below 2\*\*63\)"),
     (["render", "--duration", "-1"], r"--duration: '-1': must be a finite number > 0"),
     (["track", "--duration", "-1", "--out", "x"], r"--duration"),
     (["run", "--noise", "-1"], r"--noise: '-1': must be a finite number >= 0"),

@@ -9,11 +9,13 @@ import pytest
 
 import swarm
 from swarm import build, scenario
+from swarm.seeds import stream
 from swarm.planning.comm import CommChannel
 from swarm.scenario import ASSETS, Disturbance, MotorFault, Wind, dryden_sigma
 from swarm.world.disturbance import STANDARD_AIR, Gusts, Motors, drag_model, dryden_lengths
 from swarm.world.drone import load_drone
-from swarm.world.loop import SwarmSim, fly_single
+from swarm.build import make_sim
+from swarm.world.single import fly_single
 from swarm.world.scene import build_scene
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -44,7 +46,7 @@ def test_no_disturbance_flies_todays_paper_run_exactly():
     50th sample of these keys)."""
     absent = swarm.fly(swarm.load_scenario("paper"))
     zero = swarm.fly(swarm.load_scenario("paper", overrides=OFF))
-    stepwise = SwarmSim(swarm.load_scenario("paper"))  # the planner one step at a time, as the renderer drives it
+    stepwise = make_sim(swarm.load_scenario("paper"))  # the planner one step at a time, as the renderer drives it
     for _ in range(int(round(27.0 / 0.002))):
         stepwise.step()
     for k in LOG_KEYS:
@@ -241,16 +243,14 @@ def test_a_fault_record_counts_what_came_at_or_after_the_fault_and_survives_only
     instant on (that sample included), the contacts it took part in from then on (as the drone or
     as the other drone of a drone-drone contact), the openings it missed, and survived only when
     all three are clean (the error strictly below the scenario's bound)."""
-    from types import SimpleNamespace
-    from swarm.world.loop import _fault_records
+    from swarm.world.metrics import fault_records
+    from swarm.world.records import Contact, Passage
     faults = [MotorFault(0, 0, 0.5, 2.0),   # error 0.5 at its instant; a wall contact then, one before
               MotorFault(1, 1, 0.5, 1.0),   # small error; the other drone of a later drone-drone contact
               MotorFault(2, 2, 0.5, 0.0),   # small error; missed an opening
               MotorFault(3, 3, 0.5, 3.0),   # error exactly at the bound; the contact came before it
               MotorFault(4, 0, 0.5, 1.0),   # clean
               MotorFault(4, 1, 0.5, 10.0)]  # after the last sample: nothing seen
-    sim = SimpleNamespace(n=5, sc=SimpleNamespace(disturbance=SimpleNamespace(motor_faults=faults),
-                                                   success=SimpleNamespace(max_tracking_error=0.3)))
     ts = np.array([0.0, 1.0, 2.0, 3.0])
     err = np.array([[9.0, 0.0, 0.2, 0.0, 9.0],  # each drone's error at each sample, along x
                     [9.0, 0.1, 0.1, 0.0, 0.0],
@@ -258,10 +258,9 @@ def test_a_fault_record_counts_what_came_at_or_after_the_fault_and_survives_only
                     [0.1, 0.0, 0.1, 0.3, 0.0]])
     ref = np.zeros((4, 5, 3))
     pos = ref + err[..., None] * [1.0, 0.0, 0.0]
-    contacts = [{"t": 1.0, "drone": 0, "wall": "w", "geom": "g"}, {"t": 2.0, "drone": 0, "wall": "w", "geom": "g"},
-                {"t": 2.5, "drone": 3, "other_drone": 1}]
-    passages = [{"name": "slit", "missed_by": [2]}, {"name": "window", "missed_by": []}]
-    recs = _fault_records(sim, {"t": ts, "pos": pos, "ref_pos": ref}, {"contacts": contacts, "passages": passages})
+    contacts = (Contact(1.0, 0, wall="w", geom="g"), Contact(2.0, 0, wall="w", geom="g"), Contact(2.5, 3, other_drone=1))
+    passages = (Passage("slit", "w", False, (None,) * 5, (0, 1, 3, 4), (2,)), Passage("window", "v", True, (None,) * 5, (), ()))
+    recs = fault_records(tuple(faults), 0.3, {"t": ts, "pos": pos, "ref_pos": ref}, contacts, passages)
     got = [(r["drone"], r["rotor"], r["t_s"], r["max_tracking_error_after_m"], r["contacts_after"],
             r["missed_openings"], r["survived"]) for r in recs]
     assert got == [(0, 0, 2.0, 0.5, 1, [], False), (1, 1, 1.0, 0.1, 1, [], False),
@@ -327,4 +326,4 @@ def test_comm_faults_do_not_move_the_noise_draws():
     a, b = swarm.plan(sc), swarm.plan(lossy)
     lead = list(sc.formation.leaders)
     np.testing.assert_allclose(a.states[:, lead], b.states[:, lead], atol=1e-9)
-    assert build.stream(0, "comm").random() != np.random.default_rng(0).random()
+    assert stream(0, "comm").random() != np.random.default_rng(0).random()

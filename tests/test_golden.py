@@ -362,14 +362,15 @@ def test_passage_verdicts_by_hand():
     two = Wall("two", x=0.0, thickness=0.2, openings=(Opening("slit", 0, 1, 4, 1, 0), Opening("window", 3, 5, 1, 1, 0)))
     one = Wall("one", x=9.0, thickness=0.2, openings=(Opening("gap", 0, 1, 4, 1, 0),))
     from swarm.world.passages import passage_verdicts
+    from swarm.world.records import as_json
     times = {"two": [1.234567, 2.5, 3.0, None], "one": [4.0, 4.123456, 4.5, 4.75]}
     through = {"two": ["slit", "window", None, None], "one": ["gap", "gap", None, "gap"]}
-    slit, window, gap = passage_verdicts([two, one], times, through, 4)
+    slit, window, gap = (as_json(p) for p in passage_verdicts([two, one], times, through, 4))
     assert slit["passed"] is False and slit["missed_by"] == [2, 3] == window["missed_by"]
     assert slit["through"] == [0] and window["through"] == [1]
     assert slit["crossing_times_s"] == [1.2346, None, None, None]
     assert window["crossing_times_s"] == [None, 2.5, None, None]
     assert gap["through"] == [0, 1, 3] and gap["missed_by"] == [2] and not gap["passed"]
     assert gap["crossing_times_s"] == [4.0, 4.1235, 4.5, 4.75]  # every crossing, inside or not
-    ok = passage_verdicts([one], {"one": [1.0, 2.0]}, {"one": ["gap", "gap"]}, 2)[0]
+    ok = as_json(passage_verdicts([one], {"one": [1.0, 2.0]}, {"one": ["gap", "gap"]}, 2)[0])
     assert ok["passed"] and ok["missed_by"] == []

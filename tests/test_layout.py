@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import swarm
 
 ROOT = Path(swarm.__file__).parent
@@ -18,12 +20,32 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
+def _is_module(name: str) -> bool:
+    where = ROOT.parent / Path(*name.split("."))
+    return where.with_suffix(".py").exists() or (where / "__init__.py").exists()
+
+
+def _typing_only(tree: ast.AST) -> set[int]:
+    """ids of the import nodes under ``if TYPE_CHECKING:``: names for the type checker, which the
+    running code never imports."""
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            out |= {id(n) for stmt in node.body for n in ast.walk(stmt)}
+    return out
+
+
 def _imports(path: Path) -> set[str]:
-    """swarm modules imported anywhere in a file (top level or inside functions)."""
+    """swarm modules imported anywhere in a file (top level or inside functions), but for the
+    type checker's (``if TYPE_CHECKING:``)."""
     name = _module_name(path)
     pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
     out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    tree = ast.parse(path.read_text())
+    skip = _typing_only(tree)
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
         if isinstance(node, ast.Import):
             out |= {a.name for a in node.names if a.name.startswith("swarm")}
         elif isinstance(node, ast.ImportFrom):
@@ -37,7 +59,7 @@ def _imports(path: Path) -> set[str]:
                 continue
             for a in node.names:  # `from . import build` names a module
                 sub = f"{mod}.{a.name}"
-                out.add(sub if (ROOT.parent / Path(*sub.split("."))).with_suffix(".py").exists() else mod)
+                out.add(sub if _is_module(sub) else mod)
     return out - {name}
 
 
@@ -92,3 +114,20 @@ def test_planning_imports_no_mujoco():
 def test_planning_sources_never_name_mujoco():
     for p in (ROOT / "planning").glob("*.py"):
         assert "mujoco" not in _imports(p) and "import mujoco" not in p.read_text(), p
+
+
+_LEAVES = {"swarm.errors", "swarm.threads", "swarm.progress", "swarm.io", "swarm.compiled", "swarm.seeds"}
+
+
+@pytest.mark.parametrize("layer, below", [("planning", ()), ("world", ("planning",)),
+                                         ("media", ("world", "planning", "scenario"))])
+def test_a_layer_imports_only_itself_the_layers_below_and_the_leaf_utilities(layer, below):
+    """Data flows down: the planning layer imports no other layer; the world imports planning but
+    never the glue above it (build, api, scenario, cli); the media layer reads the world and the
+    run folders' scenario files. Each may use the leaf utilities (errors, atomic files, the BLAS thread limit, the compile helper)."""
+    allowed = {f"swarm.{x}" for x in (layer, *below)}
+    graph = _graph()
+    for mod, deps in graph.items():
+        if mod == f"swarm.{layer}" or mod.startswith(f"swarm.{layer}."):
+            bad = {d for d in deps - _LEAVES if not any(d == a or d.startswith(a + ".") for a in allowed)}
+            assert not bad, f"{mod} imports {sorted(bad)}"

@@ -19,7 +19,7 @@ FRAME = """
 import mujoco, numpy as np
 from swarm import scenario
 from swarm.world.scene import build_scene
-from swarm.world.loop import start_positions
+from swarm.build import start_positions
 sc = scenario.load("paper")
 s = build_scene(sc.corridor, sc.drone, start_positions(sc))
 d = mujoco.MjData(s.model); mujoco.mj_forward(s.model, d)
@@ -57,7 +57,9 @@ from swarm import scenario
 from swarm.media.gl import select_gl
 select_gl("auto")
 from swarm.media.render import render_scenario
-res = render_scenario(scenario.load(sys.argv[1]), Path(sys.argv[2]), progress=False, **eval(sys.argv[3]))
+from swarm.build import make_sim
+res = render_scenario(scenario.load(sys.argv[1]), Path(sys.argv[2]), make_sim=make_sim, progress=False,
+                      **eval(sys.argv[3]))
 pickle.dump(res, open(sys.argv[2] + ".pkl", "wb"))
 """
 
@@ -77,7 +79,7 @@ def _wall_boxes(name: str) -> list[tuple[np.ndarray, np.ndarray, str]]:
     prisms), and the box geoms of the side walls and ceiling."""
     import mujoco
     from swarm import scenario
-    from swarm.world.loop import start_positions
+    from swarm.build import start_positions
     from swarm.world.scene import build_scene
     sc = scenario.load(name)
     c = sc.corridor
@@ -312,7 +314,7 @@ import json, mujoco, numpy as np
 from swarm import scenario
 from swarm.media.camera import FOVY, Rig, VIEWS, bbox_corners, project
 from swarm.world.scene import build_scene
-from swarm.world.loop import start_positions
+from swarm.build import start_positions
 sc = scenario.load("paper")
 s = build_scene(sc.corridor, sc.drone, start_positions(sc))
 m = s.model; m.vis.global_.fovy = FOVY

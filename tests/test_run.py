@@ -11,6 +11,7 @@ import pytest
 import swarm
 from swarm import scenario
 from swarm.cli import main
+from swarm.build import make_sim
 from swarm.world.loop import SwarmSim, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -80,7 +81,7 @@ def test_a_finer_physics_step_flies_the_same_run():
     1 ms and the paper's first 2 s fly as at 2 ms (measured 0.8 mm max tracking error, 1.6 mm at
     2 ms; 1 cm is over six times that)."""
     sc = swarm.load_scenario("paper", overrides={"duration": 2.0, "rates.physics_dt": 0.001})
-    sim = SwarmSim(sc, visual=False)
+    sim = make_sim(sc, visual=False)
     assert sim.model.opt.timestep == 0.001
     res = simulate(sim)
     m = res.metrics
@@ -121,11 +122,11 @@ def test_second_drone_model_succeeds(tmp_path):
 def test_same_seed_identical_logs():
     sc = scenario.load("paper")
     sc = replace(sc, duration=2.0, noise=0.01)
-    a = simulate(SwarmSim(sc)).log
-    b = simulate(SwarmSim(sc)).log
+    a = simulate(make_sim(sc)).log
+    b = simulate(make_sim(sc)).log
     for k in ("pos", "quat", "ref_pos", "plan_x", "ctrl"):
         np.testing.assert_array_equal(a[k], b[k])
-    c = simulate(SwarmSim(replace(sc, seed=1))).log
+    c = simulate(make_sim(replace(sc, seed=1))).log
     assert not np.array_equal(a["plan_x"], c["plan_x"])  # the seed drives the noise
 
 
@@ -244,7 +245,7 @@ def test_a_scenario_without_a_corridor_flies_in_open_space(monkeypatch):
     shown = []
     monkeypatch.setattr(loop, "progress_bar", lambda frac, t0, label: shown.append((frac, t0, label)))
     before = time.perf_counter()
-    res = simulate(SwarmSim(sc), log_dt=sc.rates.physics_dt, progress=True)
+    res = simulate(make_sim(sc), log_dt=sc.rates.physics_dt, progress=True)
     elapsed = time.perf_counter() - before
     m = res.metrics
     assert m["sim_time_s"] == 1.0 and 0 < m["wall_time_s"] <= elapsed

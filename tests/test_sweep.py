@@ -13,7 +13,7 @@ import pytest
 import swarm
 from swarm.cli import main
 from swarm.errors import UsageError
-from swarm.sweep import _TIMING, flatten, grid_cells, parse_vary, wilson_interval
+from swarm.sweeps import _TIMING, flatten, grid_cells, parse_vary, wilson_interval
 
 SHORT = {"duration": 2.0}  # the paper's first 2 s: the same loop, a tenth of the time
 GRID = {"noise": [0.0, 0.01], "disturbance.wind.speed": [0.0, 2.0]}
@@ -139,7 +139,7 @@ def test_a_run_past_its_timeout_stops():
 
 
 def test_a_failing_run_becomes_a_row_on_the_worker_side():
-    from swarm.sweep import fly_row
+    from swarm.sweeps import fly_row
     sc = swarm.load_scenario("paper", overrides=SHORT)
     row = fly_row(sc.source, str(sc.path), 0, 1e-9)
     assert row["error"].startswith("TimeoutError: paper: the run exceeded") and row["run_wall_s"] > 0

@@ -14,7 +14,8 @@ import pytest
 import swarm
 from swarm.world.drone import DroneModelError, load_drone
 from swarm.world.scene import build_scene
-from swarm.world.loop import SwarmSim, fly_single
+from swarm.build import make_sim
+from swarm.world.single import fly_single
 
 ROOT = Path(__file__).resolve().parent.parent
 F450 = ROOT / "assets" / "quadrotor.xml"
@@ -115,7 +116,7 @@ def test_unfit_models_are_refused(tmp_path, edit, match):
 
 def test_scene_has_corridor_cameras_and_named_drones():
     from swarm import scenario
-    from swarm.world.loop import start_positions
+    from swarm.build import start_positions
     sc = scenario.load("paper")
     scene = build_scene(sc.corridor, F450, start_positions(sc))
     m = scene.model
@@ -191,9 +192,10 @@ def test_a_world_nobody_renders_flies_the_same_without_its_visual_geoms():
     masses and inertias, the same logs bit for bit (swarm70 for 1 s: wrench mode, 70 drones),
     and far fewer geoms."""
     import swarm
-    from swarm.world.loop import SwarmSim, simulate
+    from swarm.build import make_sim
+    from swarm.world.loop import simulate
     sc = swarm.load_scenario("swarm70", overrides={"duration": 1.0})
-    shown, bare = SwarmSim(sc), SwarmSim(sc, visual=False)
+    shown, bare = make_sim(sc), make_sim(sc, visual=False)
     a, b = shown.model, bare.model
     assert b.ngeom < a.ngeom / 4
     for f in ("body_mass", "body_inertia", "body_ipos", "body_iquat"):
@@ -253,7 +255,7 @@ def test_unnamed_fixture_really_has_no_names():
 
 def test_scene_indexes_unnamed_drones_by_id():
     from swarm import scenario
-    from swarm.world.loop import start_positions
+    from swarm.build import start_positions
     sc = scenario.load("paper")
     scene = build_scene(sc.corridor, UNNAMED, start_positions(sc))
     m = scene.model
@@ -433,7 +435,7 @@ def test_no_raw_mujoco_warning_reaches_the_terminal(tmp_path):
 def test_yaw_error_converges_from_either_side(path, yaw0):
     """A drone started yawed by +-40 deg turns back to the reference's yaw 0 and holds its place
     (a flipped yaw-error sign would turn it away)."""
-    from swarm.world.loop import DroneState
+    from swarm.world.state import DroneState
     from swarm.world.tracker import Reference, Tracker
     drone = load_drone(path)
     scene = build_scene(None, drone.path, np.array([[0.0, 0.0, 2.0]]), 0.002)
@@ -707,7 +709,7 @@ def test_contacts_are_recorded_once_per_pair_with_who_touched_what_and_when():
     touch; each wall contact names the drone, the wall and the wall's geom; stepping on while
     they still touch adds nothing."""
     sc = swarm.load_scenario("paper")
-    sim = SwarmSim(sc, visual=False)
+    sim = make_sim(sc, visual=False)
     wall, wall2 = sc.corridor.walls[:2]
     qp = sim.state.qp
     p0 = sim.data.qpos[qp[0, :3]].copy()
@@ -733,7 +735,7 @@ def test_input_derivatives_are_a_differentiator_with_every_pole_at_minus_omega(d
     has the characteristic polynomial (z - e^{-omega dt})^d (the continuous one is (s + omega)^d);
     a constant input is a fixed point at (u, 0, ..., 0); on a ramp sampled and held it settles
     on the ramp (half a step behind, the hold's delay) and its slope, each channel on its own."""
-    from swarm.world.loop import InputDerivatives
+    from swarm.world.references import InputDerivatives
     omega, dt = 40.0, 0.002
     f = InputDerivatives(d, omega, dt, channels=2)
     np.testing.assert_allclose(np.poly(f.phi), np.poly(np.full(d, np.exp(-omega * dt))), rtol=0, atol=1e-12)
@@ -754,7 +756,7 @@ def test_a_drones_parts_in_child_bodies_belong_to_it(tmp_path):
     the world finds each drone's four motors there, and every geom of a drone's subtree is that
     drone's (for the contact verdicts), while the corridor's geoms belong to none."""
     from swarm import scenario
-    from swarm.world.loop import start_positions
+    from swarm.build import start_positions
     rotors = '      <geom class="collision" type="box" size="0.08'
     path = _variant(tmp_path, UNNAMED, [(rotors, '      <body name="rotors">\n' + rotors),
                                         ("    </body>\n  </worldbody>", "      </body>\n    </body>\n  </worldbody>")],

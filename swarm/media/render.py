@@ -23,6 +23,7 @@ import queue
 import signal
 import sys
 import time as _time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -50,7 +51,7 @@ class _Job:
     """One video: the scenario and the drawing options, run in a fresh worker process."""
 
     sc: object
-    drone: object
+    make_sim: Callable    # scenario -> SwarmSim (swarm.build.make_sim), run in the worker
     width: int
     height: int
     cams: tuple
@@ -79,11 +80,14 @@ def check_options(output: Path, camera: str, width: int, height: int, fps: int, 
                          f"e.g. {width - width % 2}x{height - height % 2}")
 
 
-def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, height: int = 720, fps: int = 30,
-                    quality: str = "fast", duration: float | None = None, drone=None, progress: bool = True,
-                    start: float = 0.0, measure_every: int | None = None) -> dict:
+def render_scenario(sc, output: Path, *, make_sim: Callable, camera: str = "chase", width: int = 1280,
+                    height: int = 720, fps: int = 30, quality: str = "fast", duration: float | None = None,
+                    progress: bool = True, start: float = 0.0, measure_every: int | None = None) -> dict:
     """Run the scenario and write its video; returns frames, wall time, frames per second and
     ``visibility`` ({view: :class:`Visibility`}).
+
+    ``make_sim``: builds the physics loop of a scenario (``swarm.build.make_sim``; a module-level
+    function, so the worker process receives it); the video draws what that loop flies.
 
     ``start``, ``duration`` (s): draw only that window of the run (the physics flies from the
     beginning). ``measure_every``: the segmentation pass's stride in drawn frames (default:
@@ -113,7 +117,7 @@ def render_scenario(sc, output: Path, camera: str = "chase", width: int = 1280, 
     t0 = _time.perf_counter()
     t_first = None
     with atomic_path(output) as tmp:
-        job = _Job(sc=sc, drone=drone, width=w, height=h, cams=cams, fast=quality == "fast", fps=fps,
+        job = _Job(sc=sc, make_sim=make_sim, width=w, height=h, cams=cams, fast=quality == "fast", fps=fps,
                    path=str(tmp), suffix=suffix, start=start, measure_every=measure_every)
         worker = ctx.Process(target=_worker, args=(job, reports), daemon=True)
         worker.start()
@@ -160,8 +164,7 @@ def _render_frames(job: _Job, reports) -> dict:
     """Physics one frame ahead in a thread, drawing and encoding here; returns the views' Visibility."""
     # MuJoCo (and the world that imports it) only here, in the worker: MUJOCO_GL is settled
     # before it starts, and the parent never loads a GL context
-    from ..world.loop import SwarmSim
-    sim = SwarmSim(job.sc, drone=job.drone)
+    sim = job.make_sim(job.sc)
     painter = Painter(sim, job)
     n_total = int(round(job.sc.duration * job.fps))
     f0 = int(round(job.start * job.fps))  # frames before the window: flown and tracked, not drawn

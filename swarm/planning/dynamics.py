@@ -32,13 +32,15 @@ from math import e as _E
 import numpy as np
 from scipy.linalg import expm
 
+from ..errors import SwarmError
+
 __all__ = ["Integrator", "Gains", "GainError", "design_gains", "companion_beta", "gamma_u",
            "leader_closed_loop", "leader_transient_sup", "c2_measured", "C2_MARGIN"]
 
 C2_MARGIN = 1.5  # c2 = C2_MARGIN n_l sigma sup||u_l|| (measured); the proof needs a factor >= 1
 
 
-class GainError(ValueError):
+class GainError(SwarmError):
     """The gains cannot be synthesised (infeasible LMI, unobservable output, bad poles).
 
     ``key`` names the scenario setting the reason is about (``"gains.poles"``, ``"dynamics.C"``,

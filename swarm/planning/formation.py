@@ -26,13 +26,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import SwarmError
+
 __all__ = ["FormationError", "FollowerMatrix", "follower_matrix", "displacement_weights",
            "follower_shape"]
 
 _TOL = 1e-9
 
 
-class FormationError(ValueError):
+class FormationError(SwarmError):
     """A nominal formation, its graph or its leader set is unusable; the message says why."""
 
 

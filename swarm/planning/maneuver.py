@@ -23,11 +23,13 @@ from math import comb, factorial
 
 import numpy as np
 
+from ..errors import SwarmError
+
 __all__ = ["Keyframe", "Schedule", "Broadcast", "leader_targets", "smoothstep", "to_derivatives",
            "rotation_from_rpy", "rotation_from_axis_angle", "ManeuverError"]
 
 
-class ManeuverError(ValueError):
+class ManeuverError(SwarmError):
     """A keyframe schedule is malformed (times out of order, bad shapes, bad rotations)."""
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import SwarmError
+from ..errors import ScenarioError
 from ..planning.dynamics import Integrator
 from ..planning.formation import FollowerMatrix
 from ..planning.maneuver import Schedule
@@ -26,10 +26,6 @@ __all__ = ["ScenarioError", "Rates", "Success", "GainSpec", "ManeuverDesign", "S
 def _calm() -> Disturbance:
     from ..world.disturbance import Disturbance
     return Disturbance()
-
-
-class ScenarioError(SwarmError):
-    """A scenario file is malformed; the message is ``FILE: key: reason``."""
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..errors import SwarmError
+
 __all__ = ["DroneModelError", "DroneModel", "load_drone", "drone_from_model", "subtree_of"]
 
 GRAVITY = 9.81       # m/s^2, as in the tracker
@@ -30,7 +32,7 @@ LIFT_MARGIN = 1.2    # the actuators must hold this many times the weight, level
 MAX_TILT_COS = 0.99  # a thrust axis within ~8 deg of body z counts as along it
 
 
-class DroneModelError(ValueError):
+class DroneModelError(SwarmError):
     """A drone MJCF does not fit a quadrotor convention; the message says what is wrong."""
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .records import Passage
+
 __all__ = ["clearance_in_opening", "passage_verdicts"]
 
 
@@ -27,15 +29,13 @@ def clearance_in_opening(w, yz: np.ndarray, radius: float):
     return best if best[1] is not None else (-np.inf, None)
 
 
-def passage_verdicts(walls, times: dict, through: dict, n: int) -> list[dict]:
-    """One record per opening, in the corridor's order.
+def passage_verdicts(walls, times: dict, through: dict, n: int) -> tuple[Passage, ...]:
+    """One :class:`~swarm.world.records.Passage` per opening, in the corridor's order.
 
     ``times[wall]`` (n,): when each drone first crossed the wall's plane (None: never);
     ``through[wall]`` (n,): the opening it crossed through (None: outside every opening).
-    Record keys: ``name``, ``wall``, ``passed`` (the wall let every drone through),
-    ``crossing_times_s`` (per drone, None for those that did not go through this opening),
-    ``through`` (the drones that went through this opening) and ``missed_by`` (the drones the
-    wall blocked).
+    A wall with one opening gives every crossing time to it (a drone that crossed outside it
+    still shows when it reached the plane); with several, each opening has its own drones' times.
     """
     out = []
     for w in walls:
@@ -44,8 +44,8 @@ def passage_verdicts(walls, times: dict, through: dict, n: int) -> list[dict]:
         for op in w.openings:
             mine = [i for i in range(n) if ts[i] is not None and via[i] == op.name]
             only = len(w.openings) == 1
-            out.append({"name": op.name, "wall": w.name, "passed": not blocked,
-                        "crossing_times_s": [None if ts[i] is None or not (only or i in mine) else round(ts[i], 4)
-                                             for i in range(n)],
-                        "through": mine, "missed_by": blocked})
-    return out
+            out.append(Passage(name=op.name, wall=w.name, passed=not blocked,
+                               crossing_times=tuple(None if ts[i] is None or not (only or i in mine)
+                                                    else round(ts[i], 4) for i in range(n)),
+                               through=tuple(mine), blocked=tuple(blocked)))
+    return tuple(out)

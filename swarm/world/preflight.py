@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..planning.targets import desired_positions
-from ..scenario import ScenarioError
+from ..errors import ScenarioError
 from .drone import DroneModel
 from .tracker import TrackerGains
 

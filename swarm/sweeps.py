@@ -222,7 +222,7 @@ def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[t
         progress: the progress line on stderr.
         figure: draw ``success.png``.
     """
-    from .api import output_dir
+    from .io import output_dir
     base = dict(overrides or {})
     sc = _scenario.load(scenario, base)
     keys, cells = grid_cells(vary)

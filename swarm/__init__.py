@@ -30,6 +30,7 @@ if TYPE_CHECKING:  # for type checkers and the API docs; at run time each name l
     from .results import FlightResult, PlanMetrics, PlanResult
     from .scenario import Scenario, ScenarioError
     from .sweeps import SweepResult, sweep
+    from .fleet.crazyswarm import export_crazyswarm
     from .world.records import Contact, FlightMetrics, Passage
 
 # public name -> the module that defines it
@@ -40,6 +41,7 @@ _NAMES = {
     "FlightMetrics": "world.records", "Passage": "world.records", "Contact": "world.records",
     "Scenario": "scenario", "ScenarioError": "scenario",
     "SwarmError": "errors", "UsageError": "errors",
+    "export_crazyswarm": "fleet.crazyswarm",
 }
 
 __all__ = list(_NAMES)

@@ -51,7 +51,7 @@ def design(scenario: Scenario) -> Scenario:
     drone = load_drone(scenario.drone)
     limits = DroneLimits(radius=drone.radius, max_thrust_accel=drone.max_thrust / drone.mass,
                          max_tilt_deg=TrackerGains().max_tilt_deg,
-                         bounding_radius=drone.bounding_radius)
+                         bounding_radius=drone.bounding_radius, max_speed=spec.max_speed, max_accel=spec.max_accel)
     try:
         done = design_maneuver(scenario.formation, scenario.corridor, limits, speed=spec.speed, margin=spec.margin,
                                start_translation=scenario.schedule.start_translation, t_start=scenario.t_start,
@@ -67,7 +67,7 @@ def design(scenario: Scenario) -> Scenario:
 def _designed_tables(sc: Scenario, done) -> dict:
     """``sc``'s tables with the design written out: keyframes, t_start and duration."""
     tables = copy.deepcopy(sc.source)
-    mv = {k: v for k, v in tables.get("maneuver", {}).items() if k not in ("design", "speed", "margin")}
+    mv = {k: v for k, v in tables.get("maneuver", {}).items() if k not in ("design", "speed", "margin", "max_speed", "max_accel")}
     mv["start_translation"] = [float(v) for v in done.start_translation]
     nominal = sc.formation.nominal[list(sc.formation.leaders)]
     keys = []
@@ -108,25 +108,40 @@ def load_scenario(name_or_path: str | os.PathLike = "paper", overrides: Mapping[
 
 
 def fly(scenario: Scenario, drone: str | os.PathLike | None = None, seed: int | None = None,
-        noise: float | None = None, progress: bool = False, timeout: float | None = None) -> FlightResult:
+        noise: float | None = None, progress: bool = False, timeout: float | None = None,
+        references: str | os.PathLike | None = None, view: bool | int = False) -> FlightResult:
     """Fly ``scenario`` in MuJoCo physics: the planner's references, one tracker per drone.
 
     Args:
-        scenario: from :func:`load_scenario`.
+        scenario: from `load_scenario`.
         drone: a quadrotor MJCF to fly instead of the scenario's (``world.drone``).
         seed: replaces the scenario's seed (measurement noise, initial errors, disturbances).
         noise: std (m) of the measurement noise on y_i, instead of the scenario's ``noise``.
         progress: a progress bar on stderr (when it is a terminal).
         timeout: s of wall time after which the flight stops with ``TimeoutError``.
+        references: a folder that `swarm.fleet.export_crazyswarm` wrote: fly its polynomials
+            instead of the planner's references, through the same world and verdicts.
+        view: serve a live 3-D view on 127.0.0.1 while flying, paced to real time (``True``: port
+            8080 or the next free one; a number: that port first). The URL is printed once.
     """
     sc = _with_run_options(scenario, seed, noise)
     if drone is not None:
         sc = replace(sc, drone=Path(drone).resolve())
     timeout = None if timeout is None else rules.TIMEOUT(timeout)
+    port = rules.PORT(8080 if view is True else view, "view port") if view is not False else None
     check_flight(sc)
     from .world.loop import simulate  # the world loads MuJoCo: only when flying
     sim = build.make_sim(sc, visual=False)  # nobody renders this flight
-    flight = simulate(sim, progress=progress, timeout=timeout)
+    if references is not None:
+        from .fleet import PolynomialFeed
+        sim.feed = PolynomialFeed(sc, references)
+        sim.plan = sim.feed.initial
+    if port is None:
+        flight = simulate(sim, progress=progress, timeout=timeout)
+    else:
+        from .media.view import LiveView
+        with LiveView.for_scenario(sc, port=port) as live:
+            flight = simulate(sim, progress=progress, timeout=timeout, observer=live.observe)
     return FlightResult(scenario=sc, metrics=flight.metrics, log=flight.log, notes=tuple(sim.scene.notes))
 
 

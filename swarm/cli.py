@@ -62,11 +62,13 @@ _SEED = _checked(rules.SEED)
 _POSITIVE = _checked(rules.Rule("value", float, "a finite number > 0", lambda v: math.isfinite(v) and v > 0))
 _NONNEGATIVE = _checked(rules.Rule("value", float, "a finite number >= 0", lambda v: math.isfinite(v) and v >= 0))
 _COUNT = _checked(rules.COUNT)
+_PORT = _checked(rules.PORT)
 _WHOLE = _checked(rules.Rule("value", int, "a whole number >= 0", lambda v: v >= 0))
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="swarm", description=__doc__.splitlines()[0].removeprefix("swarm: "),
+    p = _Parser(prog="swarm", description="Fly a quadrotor swarm through narrow passages in formation: Fang & Xie's "
+                                          "planner as the trajectory generator, MuJoCo quadrotors as the world.",
                 epilog="swarm COMMAND --help describes each command. Exit status: 0 success, 1 a run that missed "
                        "its success criteria, 2 bad input (one line on stderr).")
     p.add_argument("--version", action="version", version=f"swarm {__version__}")
@@ -92,6 +94,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=_SEED, default=None)
     r.add_argument("--noise", type=_NONNEGATIVE, default=None, help="std (m) of the measurement noise on y_i")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    r.add_argument("--references", default=None, metavar="DIR",
+                   help="fly the polynomials `swarm export crazyswarm` wrote to DIR instead of the planner")
+    r.add_argument("--view", nargs="?", type=_PORT, const=8080, default=None, metavar="PORT",
+                   help="serve a live 3-D view on 127.0.0.1 while flying (port 8080 or the next free one)")
 
     dg = sub.add_parser("design", help='design the maneuver of a scenario with design = "auto" and write it out')
     dg.add_argument("scenario")
@@ -133,6 +139,16 @@ def _parser() -> argparse.ArgumentParser:
                     metavar="K",
                     help="visibility: segmentation pass every K-th frame (default: 3 a second of video; 0: none)")
     rd.add_argument("--drone", default=None)
+
+    vw = sub.add_parser("view", help="write a run's interactive 3-D replay (one HTML file that opens offline)")
+    vw.add_argument("run_dir")
+    vw.add_argument("-o", "--output", default=None, help="HTML file (default: RUN_DIR/view.html)")
+
+    ex = sub.add_parser("export", help="hand a run's maneuver to a real fleet")
+    ex.add_argument("format", choices=("crazyswarm",),
+                    help="crazyswarm: Crazyswarm2's piecewise polynomials, crazyflies.yaml and fly.py")
+    ex.add_argument("run_dir")
+    ex.add_argument("--out", required=True, help="output folder")
 
     pl = sub.add_parser("plot", help="draw the figures of a run")
     pl.add_argument("run_dir")
@@ -244,12 +260,16 @@ def _run(args) -> int:
     sc = build.with_order(_load(args), args.order)
     if args.seed is not None:
         sc = replace(sc, seed=args.seed)
-    out = output_dir(args.out if args.out is not None else default_run_dir(sc.name))
+    out = output_dir(args.out if args.out is not None else default_run_dir(sc.name), create=False)  # saving creates it
     if args.planner_only:
+        for flag, given in (("--references", args.references), ("--view", args.view)):
+            if given is not None:
+                raise UsageError(f"{flag}: flies in physics; leave out --planner-only")
         return _run_planner(sc, out, args)
     if sc.designed is not None and not args.quiet:
         print(sc.designed.report())
-    result = fly(sc, drone=args.drone, noise=args.noise, progress=not args.quiet)
+    result = fly(sc, drone=args.drone, noise=args.noise, progress=not args.quiet, references=args.references,
+                 view=False if args.view is None else args.view)
     result.save(out)
     if not args.quiet:
         for note in result.notes:
@@ -392,6 +412,19 @@ def _sweep(args) -> int:
     return 1 if res.errors else 0
 
 
+def _view(args) -> int:
+    from .media.view import view_command
+    print(f"wrote {view_command(args.run_dir, args.output)}")
+    return 0
+
+
+def _export(args) -> int:
+    from .fleet import export_crazyswarm
+    for path in export_crazyswarm(args.run_dir, args.out):
+        print(f"wrote {path}")
+    return 0
+
+
 def _bench(args) -> int:
     from .bench import cli_bench
     return cli_bench(args)
@@ -406,6 +439,8 @@ _COMMANDS = {
     "track": _track,
     "render": _render,
     "plot": _plot,
+    "view": _view,
+    "export": _export,
     "sweep": _sweep,
     "bench": _bench,
 }

@@ -63,15 +63,17 @@ def write_npz(path, **arrays) -> None:
         np.savez_compressed(tmp, **arrays)
 
 
-def output_dir(directory: str | os.PathLike) -> Path:
-    """``directory``, created if needed; refused when it names an existing file (or lies under one)."""
+def output_dir(directory: str | os.PathLike, create: bool = True) -> Path:
+    """``directory``, created if needed (``create``); refused when it names an existing file (or
+    lies under one). ``create=False`` checks the path before a run, which creates it when it saves."""
     out = Path(directory)
     if str(directory) == "":
         raise UsageError("output folder '': give a folder name")
     for p in (out, *out.parents):
         if p.exists() and not p.is_dir():
             raise UsageError(f"{out}: {p} is a file, not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    if create:
+        out.mkdir(parents=True, exist_ok=True)
     return out
 
 

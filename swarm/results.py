@@ -98,6 +98,11 @@ class FlightResult:
         """The lines ``swarm run`` prints."""
         return report.flight_summary(self)
 
+    def view(self, path: str | os.PathLike) -> Path:
+        """Write this flight's interactive 3-D replay as one HTML file that opens offline; its path."""
+        from .media.view import write_result_replay
+        return write_result_replay(self, path)
+
 
 def _doc(text: str):
     return field(metadata={"doc": text})

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from .errors import UsageError
 
-__all__ = ["Rule", "SEED", "NOISE", "ORDER", "TIMEOUT", "COUNT"]
+__all__ = ["Rule", "SEED", "NOISE", "ORDER", "TIMEOUT", "COUNT", "PORT"]
 
 
 @dataclass(frozen=True)
@@ -60,3 +60,4 @@ NOISE = Rule("noise", float, "a finite number >= 0 (m)", lambda v: _finite(v) an
 ORDER = Rule("order", int, "a whole number between 1 and 8", lambda v: 1 <= v <= 8)
 TIMEOUT = Rule("timeout", float, "a finite number > 0 (s)", lambda v: _finite(v) and v > 0)
 COUNT = Rule("count", int, "a whole number > 0", lambda v: v > 0)
+PORT = Rule("port", int, "a whole number between 1 and 65535", lambda v: 0 < v < 65536)

@@ -6,6 +6,7 @@ for runs where a flight is not needed.
 """
 
 import ast
+import json
 import re
 import shutil
 from pathlib import Path
@@ -18,7 +19,6 @@ import swarm
 import swarm.fleet
 from swarm import build
 from swarm.errors import UsageError
-from swarm.world.loop import simulate
 
 NAMES = [f"cf{i}" for i in range(1, 8)]
 HEADER = "duration," + ",".join(f"{axis}^{k}" for axis in ("x", "y", "z", "yaw") for k in range(8))
@@ -160,12 +160,7 @@ def test_a_folder_holding_another_exports_drones_is_refused(lab, tmp_path):
 def test_the_exported_polynomials_fly_the_lab_again_with_the_same_verdicts(lab, export):
     """The loop's references from the files (swarm.fleet.PolynomialFeed) instead of the planner."""
     out, _ = export
-    sc = lab.scenario
-    sim = build.make_sim(sc, visual=False)
-    sim.feed = swarm.fleet.PolynomialFeed(sc, out)
-    sim.plan = sim.feed.initial
-    sim.plan_ahead = lambda *a, **k: None  # keep the polynomial feed (simulate would build the planner's)
-    flight = simulate(sim)
+    flight = swarm.fly(lab.scenario, references=out)  # swarm run lab --references OUT
     m = flight.metrics
     assert m.success and m.wall_contacts == 0 and m.drone_contacts == 0
     assert [(p.name, p.passed, p.through) for p in m.passages] == [(p.name, p.passed, p.through) for p in lab.passages]
@@ -265,3 +260,25 @@ def _cell(row: str, column: int, text: str) -> str:
     cells = row.split(",")
     cells[column] = text
     return ",".join(cells)
+
+
+@pytest.mark.slow
+def test_the_command_line_round_trip_exports_flies_back_and_refuses_a_damaged_file(lab, tmp_path, capsys):
+    """swarm run lab, swarm export crazyswarm, swarm run lab --references: the same verdicts; a
+    hand-edited CSV given to --references is one line and exit 2, and no run folder is written."""
+    from swarm.cli import main
+    run, files, again = tmp_path / "run", tmp_path / "cf", tmp_path / "again"
+    assert main(["run", "lab", "--quiet", "--out", str(run)]) == 0
+    assert main(["export", "crazyswarm", str(run), "--out", str(files)]) == 0
+    assert main(["run", "lab", "--quiet", "--references", str(files), "--out", str(again)]) == 0
+    first, second = (json.loads((d / "metrics.json").read_text()) for d in (run, again))
+    assert second["success"] and second["wall_contacts"] == second["drone_contacts"] == 0
+    assert [(p["name"], p["passed"], p["through"]) for p in second["passages"]] == \
+        [(p["name"], p["passed"], p["through"]) for p in first["passages"]]
+    rows = (files / "cf3.csv").read_text().splitlines()
+    (files / "cf3.csv").write_text("\n".join(rows[:2] + [rows[2] + ",1.0"] + rows[3:]) + "\n")
+    capsys.readouterr()
+    assert main(["run", "lab", "--quiet", "--references", str(files), "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("swarm run: error:") and "\n" not in err and "cf3.csv: row 3" in err
+    assert not (tmp_path / "bad").exists()

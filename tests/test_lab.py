@@ -7,7 +7,6 @@ every drone's reference keeps 1 m/s and 2 m/s^2, and 0.15 m of clearance to the 
 between hulls holds, judged by a second computation from the log.
 """
 
-import re
 import tomllib
 
 import mujoco
@@ -53,9 +52,10 @@ def test_the_crazyflie_hovers_on_its_keyframe_without_warnings():
 
 
 # ----------------------------------------------------------------------------- the scenario
-def test_lab_toml_is_the_fleet_design_of_lab_design():
-    """lab.toml holds the keyframes swarm.fleet.design_for_fleet computes from lab_design.toml."""
-    designed = swarm.fleet.design_for_fleet(swarm.load_scenario("lab_design"), name="lab")
+def test_lab_toml_is_the_design_of_lab_design():
+    """lab.toml holds the keyframes `swarm design` computes from lab_design.toml, within its max_speed
+    and max_accel."""
+    designed = swarm.design(swarm.load_scenario("lab_design", overrides={"name": "lab"}))
     shipped = swarm.load_scenario("lab")
     assert shipped.name == "lab" and shipped.drone == CRAZYFLIE_XML.resolve()
     assert shipped.duration == pytest.approx(designed.duration, rel=1e-6)
@@ -116,13 +116,13 @@ def lab():
 def test_the_nominal_shape_kept_hits_the_slit_gate(tmp_path):
     """Every keyframe's shape replaced by the nominal: the 0.45 m tall formation meets the 0.6 m
     slit's board (flown until the slit is behind)."""
-    text = LAB_TOML.read_text()
-    kept = re.sub(r"^shape = \[\[.*\]\]$", 'shape = "nominal"', text, flags=re.MULTILINE)
-    kept = re.sub(r"^duration = .*$", "duration = 9.0", kept, flags=re.MULTILINE)
-    assert kept != text and "shape = [[" not in kept
-    path = tmp_path / "nominal.toml"
-    path.write_text(kept)
-    res = swarm.fly(swarm.load_scenario(path))
+    tables = tomllib.loads(LAB_TOML.read_text())
+    keys = tables["maneuver"]["keyframe"]
+    assert sum(k.get("shape") != "nominal" for k in keys) >= 2  # the design reshapes the formation
+    for k in keys:
+        k["shape"] = "nominal"
+    overrides = {"duration": 9.0, "maneuver.keyframe": keys}
+    res = swarm.fly(swarm.load_scenario(LAB_TOML, overrides=overrides))
     assert not res.success and not res.passage("slit").passed
     assert res.wall_contacts and {c.wall for c in res.wall_contacts} == {"slit-gate"}
 

@@ -63,7 +63,7 @@ def _load_run(run) -> _Run:
         log = run.log
         return _Run(run.scenario, np.asarray(log["t"]), np.asarray(log["ref_pos"]), np.asarray(log["ref_vel"]),
                     bool(run.success), f"run of {run.scenario.name!r}")
-    from ..api import load_scenario
+    from ..scenario import load as load_scenario
     folder = Path(run)
     for name in ("log.npz", "metrics.json", "scenario.toml"):
         if not (folder / name).is_file():
@@ -113,7 +113,7 @@ def _check_class(run: _Run, fleet: DroneClass) -> None:
             k, i = np.unravel_index(int(np.argmax(value)), value.shape)
             raise UsageError(f"{run.label}: drone {i}'s reference reaches a {what} of {value[k, i]:.2f} {unit} at "
                              f"t = {t[k] + sc.t_start:.2f} s, beyond the {fleet.name} lab's {limit:g} {unit}: design "
-                             "the maneuver within it (swarm.fleet.design_for_fleet); the export never scales it")
+                             "the maneuver within it ([maneuver] max_speed, max_accel); the export never scales it")
 
 
 def fit_run(run, fleet: DroneClass = CRAZYFLIE, tol: FitTolerance = FIT) -> list[Trajectory]:

@@ -58,6 +58,8 @@ class ManeuverDesign:
 
     speed: float                # m/s, cruise speed along the corridor (the design may fly slower)
     margin: float = 0.1         # m, clearance beyond the drone's collision radius
+    max_speed: float = float("inf")   # m/s, every agent's reference speed (a lab's limit)
+    max_accel: float = float("inf")   # m/s^2, every agent's reference acceleration (a lab's limit)
 
 
 @dataclass(frozen=True)

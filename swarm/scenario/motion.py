@@ -30,7 +30,7 @@ def maneuver(mv: Reader, fm: FollowerMatrix, nominal: np.ndarray, m: int,
                     doc="the schedule's continuity: p* is C^smoothness between keyframes")
     if mv.has("design"):
         return _design_spec(mv, fm, nominal, b0, smooth, t_start)
-    for key in ("speed", "margin"):
+    for key in ("speed", "margin", "max_speed", "max_accel"):
         if mv.has(key):
             raise mv.err(key, 'applies only to design = "auto" (the keyframes set the speed)')
     if not mv.has("keyframe"):
@@ -57,7 +57,11 @@ def _design_spec(mv: Reader, fm: FollowerMatrix, nominal: np.ndarray, b0: np.nda
     spec = ManeuverDesign(speed=mv.get("speed", float, check=positive, default_text='required with design = "auto"',
                                        doc="m/s, cruise speed of the design along the corridor"),
                           margin=mv.get("margin", float, 0.1, check=at_least(0),
-                                        doc="m, the design's clearance beyond the drone's collision radius"))
+                                        doc="m, the design's clearance beyond the drone's collision radius"),
+                          max_speed=mv.get("max_speed", float, float("inf"), check=positive, default_text="none",
+                                           doc="m/s, the most any agent's reference may move (a lab's limit)"),
+                          max_accel=mv.get("max_accel", float, float("inf"), check=positive, default_text="none",
+                                           doc="m/s^2, the most any agent's reference may accelerate (a lab's limit)"))
     mv.finish()
     rest = Keyframe(t=t_start, scale=1.0, rotation=np.eye(3), velocity=np.zeros(3), shape=nominal[list(fm.leaders)])
     return Schedule([rest], b0, smoothness=smooth), spec

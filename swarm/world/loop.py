@@ -149,7 +149,7 @@ class SwarmSim:
     def plan_ahead(self, ahead: int = PLAN_AHEAD) -> None:
         """Let the planner run ``ahead`` steps ahead of the physics (before the first step only;
         the same numbers). ``planner`` then no longer shows the physics' time."""
-        if self.step_count == 0:
+        if self.step_count == 0 and isinstance(self.feed, PlanFeed):  # another source's references stay
             self.feed = self._feed(ahead)
             self.plan = self.feed.initial
 

@@ -27,7 +27,6 @@ from .api import check_flight, design, designed_toml, fly, plan
 from .errors import SwarmError, UsageError
 from .io import atomic_path, output_dir, output_file, to_plain, write_json, write_npz
 from .media.gl import GLError, select_gl
-from .media.render import check_options, render_scenario, visibility_lines
 
 __all__ = ["main"]
 
@@ -167,7 +166,7 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--quiet", action="store_true", help="no progress line or table")
 
     b = sub.add_parser("bench", help="benchmarks (planner, physics, run, render, design, sweep)")
-    b.add_argument("what", choices=("planner", "physics", "run", "render", "design", "sweep"))
+    b.add_argument("what", choices=("planner", "physics", "run", "render", "design", "sweep", "startup", "scale"))
     return p
 
 
@@ -348,6 +347,7 @@ def _track(args) -> int:
 
 
 def _render(args) -> int:
+    from .media.render import check_options, render_scenario, visibility_lines  # PIL, and MuJoCo in its worker
     sc = _load(args)
     default = Path("renders") / f"{default_run_dir(sc.name).name}.mp4"
     out = output_file(args.output if args.output is not None else default, "video")

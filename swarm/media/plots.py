@@ -64,27 +64,29 @@ def _run_scenario(run_dir: Path):
         return None
 
 
+def _read_log(run_dir: Path) -> tuple[dict, bool]:
+    """The run's arrays and whether it flew in physics; a planner-only run's agents stand in for
+    the drones and their p* for the references."""
+    if (run_dir / "log.npz").is_file():
+        return dict(np.load(run_dir / "log.npz")), True
+    tr = np.load(run_dir / "trajectory.npz")
+    p = tr["states"][:, :, 0]
+    log = {"t": tr["t"], "pos": p, "ref_pos": p, "ref_star": tr["reference"], "plan_u": tr["inputs"]}
+    if "switching" in tr:
+        log["switching"] = tr["switching"]
+    return log, False
+
+
 def plot_run(run_dir: Path, out: Path) -> list[Path]:
+    """The figures of a run folder (``FIGURES``; a planner-only run has no drone-level ones)."""
     import matplotlib  # here, not at the top: importing it costs about 0.5 s of every command's start
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if (run_dir / "log.npz").is_file():  # a physics run
-        log = dict(np.load(run_dir / "log.npz"))
-        physics = True
-    else:  # a planner-only run: the agents are the "drones", their p* the reference
-        tr = np.load(run_dir / "trajectory.npz")
-        p = tr["states"][:, :, 0]
-        log = {"t": tr["t"], "pos": p, "ref_pos": p, "ref_star": tr["reference"], "plan_u": tr["inputs"]}
-        if "switching" in tr:
-            log["switching"] = tr["switching"]
-        physics = False
-    t = log["t"]
-    leaders = [0, 1, 2, 3]
+    log, physics = _read_log(run_dir)
     n = log["pos"].shape[1]
     sc = _run_scenario(run_dir)
-    if sc is not None:
-        leaders = list(sc.formation.leaders)
+    leaders = list(sc.formation.leaders) if sc is not None else [0, 1, 2, 3]
     colors = ["tab:red" if i in leaders else "tab:blue" for i in range(n)]
     written = []
 
@@ -95,7 +97,21 @@ def plot_run(run_dir: Path, out: Path) -> list[Path]:
         plt.close(fig)
         written.append(path)
 
-    # 1. 3-D trajectories with the openings
+    save(_trajectories(plt, log, sc, colors, leaders, physics), FIGURES[0])
+    save(_planner_errors(plt, log, sc, colors), FIGURES[1])
+    save(_inputs(plt, log, colors), FIGURES[2])
+    if "switching" in log and log["switching"].size:  # the followers' switching input c2 sigma
+        save(switching_figure([("physics run" if physics else "planner-only run", log["t"], log["switching"])]),
+             FIGURES[5])
+    if physics:
+        save(_drone_errors(plt, log, colors), FIGURES[3])
+        save(_clearance(plt, log, sc, colors), FIGURES[4])
+    return written
+
+
+def _trajectories(plt, log, sc, colors, leaders, physics):
+    """3-D trajectories with the openings, and the shape held at each wall."""
+    n = log["pos"].shape[1]
     fig = plt.figure(figsize=(11, 5))
     ax = fig.add_subplot(projection="3d")
     for i in range(n):
@@ -118,62 +134,63 @@ def plot_run(run_dir: Path, out: Path) -> list[Path]:
                                                                              "each wall as squares" if physics else
                                                                              " (planner, paper units)"))
     ax.legend(loc="upper left")
-    save(fig, FIGURES[0])
+    return fig
 
-    # 2. planner tracking errors ||p_i - p_i*|| (log scale); the drones' references are the
-    # planner agents propagated exactly to the logged physics time, so they are compared there
+
+def _planner_errors(plt, log, sc, colors):
+    """||p_i - p_i*|| (log scale); the drones' references are the planner agents propagated exactly to
+    the logged physics time, so they are compared there."""
     e = np.linalg.norm(log["ref_pos"] - log["ref_star"], axis=-1) / (sc.length_scale if sc else 1.0)
     fig, ax = plt.subplots(figsize=(8, 4))
-    for i in range(n):
-        ax.semilogy(t, np.maximum(e[:, i], 1e-12), color=colors[i], lw=1, label=f"agent {i + 1}")
+    for i in range(e.shape[1]):
+        ax.semilogy(log["t"], np.maximum(e[:, i], 1e-12), color=colors[i], lw=1, label=f"agent {i + 1}")
     ax.set_xlabel("t (s)"), ax.set_ylabel("||p_i - p_i*|| (m)"), ax.set_title("Planner tracking errors")
     ax.legend(ncol=4, fontsize=8), ax.grid(True, which="both", alpha=0.3)
-    save(fig, FIGURES[1])
+    return fig
 
-    # 3. control inputs u_i = p_i^(m)
+
+def _inputs(plt, log, colors):
+    """The control inputs u_i = p_i^(m) of the planner's agents."""
     u = log["plan_u"]
     fig, axs = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
     for k, lab in enumerate("xyz"):
-        for i in range(n):
-            axs[k].plot(t, u[:, i, k], color=colors[i], lw=0.8)
+        for i in range(u.shape[1]):
+            axs[k].plot(log["t"], u[:, i, k], color=colors[i], lw=0.8)
         axs[k].set_ylabel(f"u_{lab} (m/s^m)")
     axs[0].set_title("Control inputs of the planner's agents (leaders red, followers blue)")
     axs[-1].set_xlabel("t (s)")
-    save(fig, FIGURES[2])
+    return fig
 
-    # 6. the followers' switching input c2 sigma (runs logged before it existed have none)
-    if "switching" in log and log["switching"].size:
-        kind = "physics run" if physics else "planner-only run"
-        save(switching_figure([(kind, t, log["switching"])]), FIGURES[5])
 
-    if not physics:
-        return written
-
-    # 4. drone-level tracking error
+def _drone_errors(plt, log, colors):
+    """Each drone's distance from its reference."""
     de = np.linalg.norm(log["pos"] - log["ref_pos"], axis=-1)
     fig, ax = plt.subplots(figsize=(8, 3.5))
-    for i in range(n):
-        ax.plot(t, de[:, i] * 100, color=colors[i], lw=0.8)
-    ax.set_xlabel("t (s)"), ax.set_ylabel("error (cm)"), ax.set_title("Drone tracking error: MuJoCo body versus planner reference")
+    for i in range(de.shape[1]):
+        ax.plot(log["t"], de[:, i] * 100, color=colors[i], lw=0.8)
+    ax.set_xlabel("t (s)"), ax.set_ylabel("error (cm)")
+    ax.set_title("Drone tracking error: MuJoCo body versus planner reference")
     ax.grid(alpha=0.3)
-    save(fig, FIGURES[3])
+    return fig
 
-    # 5. wall clearance: distance of each drone to the nearest passage wall plane, and margin inside openings
+
+def _clearance(plt, log, sc, colors):
+    """The margin from each drone's hull to the opening's edge while it is in a wall."""
+    t, pos = log["t"], log["pos"]
     fig, ax = plt.subplots(figsize=(8, 3.5))
     if sc is not None and sc.corridor is not None and sc.corridor.walls:
         rad = load_drone(sc.drone).radius
-        for i in range(n):
+        for i in range(pos.shape[1]):
             c = np.full(len(t), np.nan)
             for w in sc.corridor.walls:
-                near = np.abs(log["pos"][:, i, 0] - w.x) < w.thickness / 2 + rad
+                near = np.abs(pos[:, i, 0] - w.x) < w.thickness / 2 + rad
                 for k in np.flatnonzero(near):
-                    c[k] = clearance_in_opening(w, log["pos"][k, i, 1:], rad)[0]
+                    c[k] = clearance_in_opening(w, pos[k, i, 1:], rad)[0]
             ax.plot(t, c, "o", ms=2, color=colors[i])
         ax.axhline(0, color="k", lw=0.8)
     ax.set_xlabel("t (s)"), ax.set_ylabel("clearance (m)")
     ax.set_title("Wall clearance inside the openings (drone hull to the opening's edge)")
     ax.grid(alpha=0.3)
-    save(fig, FIGURES[4])
-    return written
+    return fig
 
 

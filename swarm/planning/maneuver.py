@@ -34,12 +34,6 @@ class ManeuverError(SwarmError):
 
 
 # ----------------------------------------------------------------------------- jets
-def jet_mul(a: np.ndarray, b: np.ndarray, op=np.multiply) -> np.ndarray:
-    """Cauchy product of two jets along axis 0 under the bilinear ``op``."""
-    k = min(a.shape[0], b.shape[0])
-    return np.stack([sum(op(a[j], b[i - j]) for j in range(i + 1)) for i in range(k)])
-
-
 def jet_sincos(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Jets of sin(u), cos(u) from the jet of u (recurrence of s' = c u', c' = -s u')."""
     s = np.zeros_like(u)

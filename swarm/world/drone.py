@@ -57,21 +57,6 @@ class DroneModel:
     convention: str            # "per rotor", "thrust and moments" or "mixed"
     bounding_radius: float = 0.0  # m, sphere about the COM holding every collision geom (drone-to-drone distance)
 
-    @property
-    def thrust_min(self) -> np.ndarray:
-        """Alias of ``ctrl_min`` (per-rotor models: rotor thrust limits, N)."""
-        return self.ctrl_min
-
-    @property
-    def thrust_max(self) -> np.ndarray:
-        """Alias of ``ctrl_max``."""
-        return self.ctrl_max
-
-    @property
-    def hover_thrust(self) -> float:
-        """Collective thrust at hover divided by four (N), kept for per-rotor code; see ``hover_ctrl``."""
-        return self.mass * GRAVITY / 4
-
 
 def load_drone(path: str | Path) -> DroneModel:
     path = Path(path)

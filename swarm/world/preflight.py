@@ -36,6 +36,7 @@ def preflight(sc: Scenario, drone: DroneModel, start: np.ndarray, max_tilt_deg: 
     """Raise :class:`ScenarioError` when ``sc`` cannot be flown by ``drone``; ``start`` (N, 3) are
     the drones' start positions."""
     t, pos, acc = _targets(sc)
+    _room_at_the_start(sc, drone, start)
     _walls_clear_of_start(sc, drone, start)
     _inside_corridor(sc, drone, t, pos)
     _within_thrust_and_tilt(sc, drone, t, acc, max_tilt_deg)
@@ -56,6 +57,20 @@ def _targets(sc: Scenario):
     d = desired_positions(sc.formation, sc.schedule, t, 2)
     pos = sc.length_scale * d[0] + [0.0, 0.0, sc.altitude]
     return t, pos, sc.length_scale * d[2]
+
+
+def _room_at_the_start(sc: Scenario, drone: DroneModel, start: np.ndarray) -> None:
+    """No two drones start closer than two of the drone's bounding spheres: they would start inside
+    each other. (Later in the maneuver, drones that meet are a flight's contacts, not bad input.)"""
+    from scipy.spatial import cKDTree
+    reach = 2 * max(drone.bounding_radius, drone.radius)
+    pairs = cKDTree(start).query_pairs(reach, output_type="ndarray") if len(start) > 1 else ()
+    if len(pairs):
+        i, j = (int(v) for v in pairs[0])
+        gap = float(np.linalg.norm(start[i] - start[j]))
+        raise _err(sc, "world.length_scale", f"drones {i} and {j} start {gap:.2f} m apart, inside each other "
+                                             f"(this drone needs {reach:.2f} m): scale the formation up or fly "
+                                             f"a smaller drone")
 
 
 def _walls_clear_of_start(sc: Scenario, drone: DroneModel, start: np.ndarray) -> None:

@@ -44,7 +44,9 @@ _NAMES = {
     "export_crazyswarm": "fleet.crazyswarm",
 }
 
-__all__ = list(_NAMES)
+__all__ = ["load_scenario", "design", "designed_toml", "fly", "plan", "sweep", "SweepResult", "FlightResult",
+           "PlanResult", "PlanMetrics", "FlightMetrics", "Passage", "Contact", "Scenario", "ScenarioError",
+           "SwarmError", "UsageError", "export_crazyswarm"]
 
 
 def __getattr__(name: str):

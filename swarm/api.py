@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import os
+from collections.abc import Mapping
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -22,11 +23,12 @@ import numpy as np
 from . import build, rules
 from . import scenario as _scenario
 from .errors import UsageError
+from .planning.planner import SWITCHINGS
 from .planning.targets import desired_positions, formation_error_final
 from .results import FlightResult, PlanMetrics, PlanResult
 from .scenario import Scenario
 
-__all__ = ["load_scenario", "design", "designed_toml", "fly", "plan", "check_flight"]
+__all__ = ["load_scenario", "design", "designed_toml", "fly", "plan", "check_flight", "flight_of"]
 
 
 def design(scenario: Scenario) -> Scenario:
@@ -39,11 +41,10 @@ def design(scenario: Scenario) -> Scenario:
     design and its per-opening report, and :func:`designed_toml` writes the editable file. A
     corridor no formation can pass raises :class:`ScenarioError` naming the wall or opening.
     """
+    _scenario_arg(scenario)
     from .planning.design import DesignError, DroneLimits, design_maneuver  # loads scipy.optimize, cvxpy
     from .world.drone import load_drone  # MuJoCo: the drone's radius and thrust come from its model
     from .world.tracker import TrackerGains
-    if not isinstance(scenario, Scenario):
-        raise TypeError(f"expected a Scenario (from swarm.load_scenario), got {type(scenario).__name__}")
     spec = scenario.design
     if spec is None:
         raise _scenario.ScenarioError(f"{scenario.path}: maneuver: has its keyframes: nothing to design "
@@ -84,6 +85,7 @@ def _designed_tables(sc: Scenario, done) -> dict:
 def designed_toml(sc: Scenario) -> str:
     """The scenario file of a designed ``sc`` (from :func:`design`): its tables, the design report
     as the header comment and a comment on every keyframe. It loads to the same scenario."""
+    _scenario_arg(sc, "sc")
     from .planning.design import SETTLE_END  # planning.design loads scipy.optimize: only when designing
     done = sc.designed
     if done is None:
@@ -103,8 +105,9 @@ def load_scenario(name_or_path: str | os.PathLike = "paper", overrides: Mapping[
     ``overrides`` maps keys, written as the validation messages write them (``"noise"``,
     ``"dynamics.order"``, ``"world.corridor.wall[0].opening[0].width"``), to values. Each goes
     through the same validation as the file; an unknown key raises :class:`ScenarioError`.
+    A name that is not text or a path, or overrides that are not a mapping, raise ``TypeError``.
     """
-    return _scenario.load(name_or_path, overrides)
+    return _scenario.load(rules.path_arg(name_or_path, "name_or_path"), rules.overrides(overrides))
 
 
 def fly(scenario: Scenario, drone: str | os.PathLike | None = None, seed: int | None = None,
@@ -123,26 +126,58 @@ def fly(scenario: Scenario, drone: str | os.PathLike | None = None, seed: int | 
             instead of the planner's references, through the same world and verdicts.
         view: serve a live 3-D view on 127.0.0.1 while flying, paced to real time (``True``: port
             8080 or the next free one; a number: that port first). The URL is printed once.
+
+    Every argument is checked before anything flies: a value of the wrong type raises
+    ``TypeError``, one out of its range :class:`UsageError`, both naming the argument.
+    MuJoCo's warnings during the flight (an unstable simulation) are one line of ``notes``.
     """
-    sc = _with_run_options(scenario, seed, noise)
-    if drone is not None:
-        sc = replace(sc, drone=Path(drone).resolve())
+    _scenario_arg(scenario)
+    drone_path = None if drone is None else rules.path_arg(drone, "drone")
+    progress = rules.flag(progress, "progress")
     timeout = None if timeout is None else rules.TIMEOUT(timeout)
-    port = rules.PORT(8080 if view is True else view, "view port") if view is not False else None
+    ref_dir = None if references is None else rules.path_arg(references, "references")
+    port = _view_port(view)
+    sc = _with_run_options(scenario, seed, noise)
+    if drone_path is not None:
+        sc = replace(sc, drone=drone_path.resolve())
     check_flight(sc)
-    from .world.loop import simulate  # the world loads MuJoCo: only when flying
     sim = build.make_sim(sc, visual=False)  # nobody renders this flight
-    if references is not None:
+    if ref_dir is not None:
         from .fleet import PolynomialFeed
-        sim.feed = PolynomialFeed(sc, references)
+        sim.feed = PolynomialFeed(sc, ref_dir)
         sim.plan = sim.feed.initial
+    return flight_of(sc, sim, progress=progress, timeout=timeout, port=port)
+
+
+def flight_of(sc: Scenario, sim, progress: bool = False, timeout: float | None = None,
+              port: int | None = None) -> FlightResult:
+    """Fly the built physics loop ``sim`` of ``sc`` (from ``build.make_sim``) to its result; the
+    scene's notes and MuJoCo's warnings (one line) are the result's ``notes``."""
+    from .world.loop import simulate  # the world loads MuJoCo: only when flying
     if port is None:
         flight = simulate(sim, progress=progress, timeout=timeout)
     else:
         from .media.view import LiveView
         with LiveView.for_scenario(sc, port=port) as live:
             flight = simulate(sim, progress=progress, timeout=timeout, observer=live.observe)
-    return FlightResult(scenario=sc, metrics=flight.metrics, log=flight.log, notes=tuple(sim.scene.notes))
+    notes = tuple(sim.scene.notes) + ((flight.mujoco_warnings,) if flight.mujoco_warnings else ())
+    return FlightResult(scenario=sc, metrics=flight.metrics, log=flight.log, notes=notes)
+
+
+def _view_port(view: object) -> int | None:
+    """``view``: False (none), True (port 8080 or the next free one) or a port number."""
+    if isinstance(view, (bool, np.bool_)):
+        return 8080 if view else None
+    if isinstance(view, numbers.Integral):
+        return rules.PORT(view, "view port")
+    raise TypeError(f"view: must be True, False or a port number, got {type(view).__name__} {view!r}")
+
+
+def _scenario_arg(sc: object, what: str = "scenario") -> Scenario:
+    if not isinstance(sc, Scenario):
+        raise TypeError(f"{what}: expected a Scenario (from swarm.load_scenario), got {type(sc).__name__} "
+                        f"{repr(sc)[:40]}")
+    return sc
 
 
 def check_flight(sc: Scenario) -> None:
@@ -163,7 +198,10 @@ def plan(scenario: Scenario, order: int | None = None, seed: int | None = None, 
         seed, noise: as for :func:`fly`.
         switching: ``"implicit"``, ``"explicit"`` or ``"boundary"`` instead of ``[gains] switching``.
     """
+    _scenario_arg(scenario)
     order = None if order is None else rules.ORDER(order)
+    if switching is not None and switching not in SWITCHINGS:
+        raise UsageError(f"switching {switching!r}: must be one of {', '.join(SWITCHINGS)}")
     sc = build.with_order(_with_run_options(scenario, seed, noise), order)
     planner = build.make_planner(sc, np.random.default_rng(sc.seed), switching=switching)
     log_every = max(1, int(round(0.01 / planner.config.dt))) | 1  # odd: a period-2 chatter shows both phases
@@ -187,12 +225,14 @@ def plan(scenario: Scenario, order: int | None = None, seed: int | None = None, 
 
 
 def _with_run_options(sc: Scenario, seed: int | None, noise: float | None) -> Scenario:
-    if not isinstance(sc, Scenario):
-        raise TypeError(f"expected a Scenario (from swarm.load_scenario), got {type(sc).__name__}")
+    """``sc`` with the run's seed and noise (checked first), designed if it asks to be."""
+    _scenario_arg(sc)
+    seed = None if seed is None else rules.SEED(seed)
+    noise = None if noise is None else rules.NOISE(noise)
     if sc.design is not None:  # [maneuver] design = "auto": flown as designed
         sc = design(sc)
     if seed is not None:
-        sc = replace(sc, seed=rules.SEED(seed))
+        sc = replace(sc, seed=seed)
     if noise is not None:
-        sc = replace(sc, noise=rules.NOISE(noise))
+        sc = replace(sc, noise=noise)
     return sc

@@ -131,3 +131,15 @@ def test_a_layer_imports_only_itself_the_layers_below_and_the_leaf_utilities(lay
         if mod == f"swarm.{layer}" or mod.startswith(f"swarm.{layer}."):
             bad = {d for d in deps - _LEAVES if not any(d == a or d.startswith(a + ".") for a in allowed)}
             assert not bad, f"{mod} imports {sorted(bad)}"
+
+
+def test_every_public_name_loads_on_first_use_and_import_swarm_loads_no_layer():
+    """``import swarm`` imports no layer (each name loads when first used), and every name in
+    ``swarm.__all__`` resolves to what its module defines."""
+    code = ("import sys, swarm; heavy = [m for m in sys.modules if m.startswith(('swarm.', 'numpy', 'mujoco'))]; "
+            "print(heavy); sys.exit(1 if heavy else 0)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert set(swarm.__all__) == set(swarm._NAMES)
+    for name in swarm.__all__:
+        assert getattr(swarm, name).__name__ == name

@@ -1,4 +1,4 @@
-"""Large localizable formations for scaling runs and benchmarks.
+"""Large localizable formations for scaling runs and benchmarks: a tetrahedral lattice and a box grid.
 
 Four leaders span a tetrahedron; followers fill a box-shaped grid inside it. Each follower,
 placed in turn, takes as neighbours the four vertices of the tetrahedron that contains it
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["lattice_formation"]
+__all__ = ["lattice_formation", "grid_formation"]
 
 
 def lattice_formation(n: int, spacing: float = 2.0, seed: int = 0):
@@ -65,3 +65,17 @@ def _barycentric(pts: np.ndarray, tets: np.ndarray, p: np.ndarray) -> np.ndarray
     else:
         b = np.linalg.solve(m, (p - v[:, 3])[:, :, None])[:, :, 0]
     return np.hstack([b, 1 - b.sum(axis=1, keepdims=True)])
+
+
+def grid_formation(shape: tuple[int, int, int], spacing: float = 2.0) -> tuple[np.ndarray, list[int]]:
+    """A box grid of ``nx * ny * nz`` agents ``spacing`` apart, centred on the origin, and its eight
+    corners as leaders: (nominal (n, 3), leaders). Every other agent lies in the hull of its
+    Delaunay neighbours, so :func:`swarm.planning.graph.formation_graph` gives it non-negative
+    weights and the formation is localizable with ``sigma`` barycentric in the corners."""
+    nx, ny, nz = (int(s) for s in shape)
+    if min(nx, ny, nz) < 2:
+        raise ValueError(f"a grid formation needs at least 2 agents along each axis, got {shape}")
+    idx = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
+    pts = (idx - (np.array([nx, ny, nz]) - 1) / 2) * spacing
+    corner = np.all((idx == 0) | (idx == np.array([nx, ny, nz]) - 1), axis=1)
+    return pts.astype(float), np.flatnonzero(corner).tolist()

@@ -12,11 +12,11 @@ which the CLI uses. The CLI is a thin shell over these functions.
 from __future__ import annotations
 
 import copy
+import numbers
 import os
-from collections.abc import Mapping
 import time
+from collections.abc import Mapping
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 

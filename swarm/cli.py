@@ -157,9 +157,11 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("scenario")
     sw.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2,...",
                     help="a scenario key and its values, e.g. disturbance.wind.speed=0,2,4 (repeatable: the grid)")
-    sw.add_argument("--seeds", type=_COUNT, default=1, help="runs per grid cell, seeds 0..N-1")
+    sw.add_argument("--seeds", type=_checked(rules.SEED_COUNT), default=1,
+                    help=f"runs per grid cell, seeds 0..N-1 (N at most {rules.MAX_SEEDS})")
     sw.add_argument("--out", required=True, help="output folder; run again with the same folder to resume")
-    sw.add_argument("--workers", type=_COUNT, default=None, help="worker processes (default: the cores)")
+    sw.add_argument("--workers", type=_checked(rules.WORKERS), default=None,
+                    help="worker processes, 1 to 256 (default: the cores)")
     sw.add_argument("--scheduler", default=None, metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
     sw.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value in every run (repeatable)")
     sw.add_argument("--timeout", type=_POSITIVE, default=600.0, help="s of wall time one run may take")
@@ -272,7 +274,8 @@ def _run(args) -> int:
     result.save(out)
     if not args.quiet:
         for note in result.notes:
-            print(f"note: {note}", file=sys.stderr)
+            if not note.startswith("MuJoCo warnings"):  # that one is a line of the summary
+                print(f"note: {note}", file=sys.stderr)
         print(result.summary() + f"; wrote {out}/")
     return 0 if result.success else 1
 
@@ -288,14 +291,18 @@ def _load(args):
 
 
 def _design(args) -> int:
+    out = None if args.output is None else output_file(args.output, "scenario file")
+    if out is not None:
+        if out.suffix != ".toml":
+            raise UsageError(f"{out}: give a .toml file name (scenario files are found by that suffix)")
+        source = scenario.resolve(args.scenario)
+        if out.exists() and out.resolve() == Path(source).resolve():
+            raise UsageError(f"-o {out}: is the design file itself; write the designed scenario to another file")
     sc = design(scenario.load(args.scenario, dict(scenario.parse_override(o) for o in args.set or ())))
     text = designed_toml(sc)
-    if args.output is None:
+    if out is None:
         sys.stdout.write(text)
         return 0
-    out = output_file(args.output, "scenario file")
-    if out.suffix != ".toml":
-        raise UsageError(f"{out}: give a .toml file name (scenario files are found by that suffix)")
     with atomic_path(out) as tmp:
         tmp.write_text(text)
     print(sc.designed.report())
@@ -390,13 +397,8 @@ def _sweep(args) -> int:
     from .sweeps import parse_vary, sweep
     vary = [parse_vary(v) for v in args.vary]
     overrides = dict(scenario.parse_override(o) for o in args.set or ())
-    try:
-        res = sweep(args.scenario, vary, seeds=args.seeds, out=args.out, workers=args.workers,
-                    scheduler=args.scheduler, overrides=overrides, timeout=args.timeout, progress=not args.quiet)
-    except OSError as exc:
-        if args.scheduler:  # Dask could not reach it
-            raise UsageError(f"--scheduler {args.scheduler}: {_one_line(exc)}") from None
-        raise
+    res = sweep(args.scenario, vary, seeds=args.seeds, out=args.out, workers=args.workers,
+                scheduler=args.scheduler, overrides=overrides, timeout=args.timeout, progress=not args.quiet)
     if not args.quiet:
         print(f"{len(res.rows)} runs ({res.ran} flown now, {res.skipped} found in {res.out}/runs), "
               f"{len(res.errors)} errors")
@@ -404,7 +406,7 @@ def _sweep(args) -> int:
         for c in res.cells:
             lo, hi = c["wilson_95"]
             cl, er = c["worst_clearance_m"], c["worst_tracking_error_m"]
-            print("  " + "  ".join(f"{str(c['values'][k]):>24s}" for k in res.keys)
+            print("  " + "  ".join(f"{json.dumps(c['values'][k]):>24s}" for k in res.keys)
                   + f"   {c['successes']:3d}/{c['runs']:<3d}  [{lo:.2f}, {hi:.2f}]   "
                   + ("        -" if cl is None else f"{cl:9.3f} m") + "   "
                   + ("      -" if er is None else f"{er * 100:7.1f} cm"))

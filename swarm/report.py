@@ -13,7 +13,7 @@ __all__ = ["flight_summary", "plan_summary", "disturbance_lines"]
 
 def flight_summary(r: "FlightResult") -> str:
     """A physics run: time, each opening's verdict and crossing times, contacts, clearances,
-    tracking errors, the disturbances, SUCCESS or FAILED."""
+    tracking errors, the disturbances, MuJoCo's warnings (one line, if any), SUCCESS or FAILED."""
     m = r.metrics
     lines = [f"{m.scenario}: {m.n_drones} drones, {m.sim_time_s:.1f} s simulated in "
              f"{m.wall_time_s:.1f} s ({m.real_time_factor:.1f}x real time)",
@@ -32,6 +32,7 @@ def flight_summary(r: "FlightResult") -> str:
     lines.append(f"  tracking error: max {r.max_tracking_error * 100:.1f} cm, "
                  f"rms {r.rms_tracking_error * 100:.1f} cm")
     lines += disturbance_lines(m.disturbance)
+    lines += [f"  {n}" for n in r.notes if n.startswith("MuJoCo warnings")]  # one line, MuJoCo's own words
     lines.append("  SUCCESS" if r.success else "  FAILED")
     return "\n".join(lines)
 

@@ -4,14 +4,18 @@
                          seeds=20, out="runs/wind-noise")
     result.cells[0]["success_rate"], result.cells[0]["wilson_95"]
 
-Each run is one task: the scenario's tables with the cell's overrides, validated on the client
-before anything runs (a bad key or value raises :class:`swarm.ScenarioError`), flown with
-:func:`swarm.fly` on a worker. The runs go to a ``LocalCluster`` of worker processes (one thread
+A grid is a set of distinct cells: a value given twice for one key (``0`` and ``0.0`` alike) is
+refused, and so is ``seed`` as a varied key (the seeds are ``seeds``). Each run is one task: the
+scenario's tables with the cell's overrides, validated on the client before anything runs (a bad
+key or value raises :class:`swarm.ScenarioError`; a ``design = "auto"`` cell is designed there,
+and its runs fly the designed maneuver), flown on a worker that keeps what the runs share
+(:mod:`swarm.sweep_worker`). The runs go to a ``LocalCluster`` of worker processes (one thread
 each) or to an existing scheduler (``scheduler="tcp://host:8786"``: the workers need this package
 and the scenario's drone file at the same path). As each run finishes, the client writes its row
 atomically to ``OUT/runs/KEY.json``, KEY a hash of the scenario, the cell's overrides and the seed:
 a sweep interrupted and started again with the same ``out`` skips the runs that have a row, and
-none is duplicated. A run that raises, or runs past ``timeout`` seconds, is an error row (its
+none is duplicated; a row file that cannot be read back as a row (empty, cut short, another
+shape) is flown again. A run that raises, or runs past ``timeout`` seconds, is an error row (its
 ``error`` text; delete its file to fly it again); a worker that dies is replaced and its run
 retried (Dask's ``retries``). At the end: ``results.csv`` (one row per run: the varied values, the
 seed, every scalar metric, the run's wall time, the error), ``summary.json`` (per grid cell: runs,
@@ -27,22 +31,31 @@ import hashlib
 import itertools
 import json
 import math
+import numbers
 import os
+import socket
 import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from . import rules
 from . import scenario as _scenario
 from .errors import UsageError
-from .io import atomic_path, write_json
+from .io import atomic_path, output_dir, write_json
+from .scenario.overrides import plain
+from .sweep_worker import flatten, fly_row
 
-__all__ = ["sweep", "SweepResult", "wilson_interval", "parse_vary", "grid_cells", "summarize", "sweep_figure"]
+__all__ = ["sweep", "SweepResult", "wilson_interval", "parse_vary", "grid_cells", "summarize", "sweep_figure",
+           "flatten", "fly_row", "canonical"]
 
 TIMEOUT = 600.0       # s, default wall-time limit of one run
 RETRIES = 2           # a run whose worker died is tried this many more times
 _TIMING = ("wall_time_s", "real_time_factor", "run_wall_s")  # differ between identical runs
+_OUTPUTS = ("results.csv", "summary.json", "success.png")
 
 
 @dataclass(frozen=True)
@@ -83,10 +96,10 @@ def parse_vary(text: str) -> tuple[str, list]:
     key = key.strip()
     if not sep or not key or not raw.strip():
         raise UsageError(f"--vary {text!r}: expected KEY=V1,V2,..., e.g. --vary disturbance.wind.speed=0,2,4")
-    values = [_scenario.parse_override(f"{key}={part}")[1] for part in _split_top(raw)]
-    if any(isinstance(v, str) and v == "" for v in values):
+    parts = _split_top(raw)
+    if any(p == "" for p in parts):
         raise UsageError(f"--vary {text!r}: an empty value")
-    return key, values
+    return key, [_scenario.parse_override(f"{key}={part}")[1] for part in parts]
 
 
 def _split_top(raw: str) -> list[str]:
@@ -109,20 +122,77 @@ def _split_top(raw: str) -> list[str]:
     return parts
 
 
+def canonical(value: object) -> object:
+    """A value as the scenario reads it, hashable: numbers by their value (``0`` and ``0.0`` are
+    one), lists as tuples, tables as sorted tuples. Two values with the same canonical form are
+    the same cell."""
+    value = plain(value)
+    if isinstance(value, bool):
+        return ("bool", value)
+    if isinstance(value, numbers.Integral):
+        return ("num", int(value))
+    if isinstance(value, numbers.Real):
+        v = float(value)
+        return ("num", int(v)) if math.isfinite(v) and v.is_integer() else ("num", v)
+    if isinstance(value, (list, tuple)):
+        return ("list", tuple(canonical(v) for v in value))
+    if isinstance(value, Mapping):
+        return ("table", tuple(sorted((str(k), canonical(v)) for k, v in value.items())))
+    return ("str", value) if isinstance(value, str) else ("other", repr(value))
+
+
+def _values(key: str, vals: object) -> list:
+    """The values of one varied key as plain TOML values, each once."""
+    if isinstance(vals, np.ndarray):
+        vals = vals.tolist() if vals.ndim else None
+    if isinstance(vals, (str, bytes, Mapping)) or not isinstance(vals, (list, tuple, range)):
+        raise TypeError(f"vary[{key!r}]: must be a list of values, e.g. [0.0, 0.01], got {type(vals).__name__} "
+                        f"{repr(vals)[:40]}")
+    out = [plain(v) for v in vals]
+    if not out:
+        raise UsageError(f"vary {key}: give at least one value")
+    seen: dict = {}
+    for v in out:
+        c = canonical(v)
+        if c in seen:
+            same = f"{seen[c]!r} and {v!r}" if repr(seen[c]) != repr(v) else f"{v!r}"
+            raise UsageError(f"vary {key}: the value {v!r} is given twice ({same}); a grid is a set of distinct "
+                             "cells: give each value once")
+        seen[c] = v
+    return out
+
+
 def grid_cells(vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]]) -> tuple[tuple[str, ...], list[dict]]:
-    """The varied keys and the cartesian product of their values, the last key varying fastest."""
-    items = list(vary.items()) if isinstance(vary, Mapping) else [(k, list(v)) for k, v in vary]
+    """The varied keys and the cartesian product of their values, the last key varying fastest.
+
+    ``vary`` maps scenario keys to lists of values (or is a list of (key, values) pairs); numpy
+    arrays count as lists. Refused: no key, a key given twice, ``seed`` (the seeds are the
+    sweep's ``seeds``), a key with no value or a value given twice."""
+    if isinstance(vary, Mapping):
+        items = list(vary.items())
+    elif isinstance(vary, (list, tuple)) and all(isinstance(p, (list, tuple)) and len(p) == 2 for p in vary):
+        items = [(k, v) for k, v in vary]
+    else:
+        raise TypeError("vary: must be a mapping of scenario keys to lists of values, e.g. "
+                        f"{{\"noise\": [0.0, 0.01]}}, got {type(vary).__name__} {repr(vary)[:40]}")
+    if not items:
+        raise UsageError("vary: give at least one scenario key and its values, e.g. {\"noise\": [0.0, 0.01]}")
+    for k, _ in items:
+        if not isinstance(k, str):
+            raise TypeError(f"vary: keys must be scenario keys as text, e.g. \"noise\", got {type(k).__name__} {k!r}")
+        if k.strip() == "seed":
+            raise UsageError("vary seed: the seeds are not a grid key; give them as the sweep's seeds "
+                             "(--seeds N, or seeds=[...] in swarm.sweep)")
     keys = tuple(k for k, _ in items)
     if len(set(keys)) != len(keys):
         raise UsageError(f"a key is varied twice: {', '.join(keys)}")
-    for k, vals in items:
-        if not isinstance(vals, (list, tuple)) or not vals:
-            raise UsageError(f"--vary {k}: give at least one value")
-    return keys, [dict(zip(keys, combo)) for combo in itertools.product(*(list(v) for _, v in items))]
+    values = [_values(k, v) for k, v in items]
+    return keys, [dict(zip(keys, combo)) for combo in itertools.product(*values)]
 
 
 def _run_key(path: str, base: Mapping, cell: Mapping, seed: int) -> str:
-    blob = json.dumps({"scenario": path, "set": sorted(base.items()), "cell": sorted(cell.items()), "seed": seed},
+    blob = json.dumps({"scenario": path, "set": sorted((k, canonical(v)) for k, v in base.items()),
+                       "cell": sorted((k, canonical(v)) for k, v in cell.items()), "seed": seed},
                       sort_keys=True, default=str)
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
@@ -134,43 +204,52 @@ def _tables(sc, cell: Mapping) -> dict:
     return tables
 
 
-def _validate(sc, cells: list[dict]) -> None:
-    """Every cell's overrides pass the scenario's validation and the pre-flight checks, before any run."""
-    from .api import check_flight  # loads MuJoCo for the drone model
+def _validate(sc, cells: list[dict]) -> list[dict]:
+    """Every cell's overrides pass the scenario's validation and the pre-flight checks, before any
+    run; a ``design = "auto"`` cell is designed. The tables each cell's runs fly."""
+    from .api import check_flight, design  # loads MuJoCo for the drone model
+    out = []
     for cell in cells:
         one = _scenario.from_tables(_tables(sc, cell), sc.path)
-        if one.design is None:
+        if one.design is not None:
+            try:
+                one = design(one)
+            except _scenario.ScenarioError as exc:
+                where = ", ".join(f"{k} = {v!r}" for k, v in cell.items())
+                raise _scenario.ScenarioError(f"{exc} (the cell {where})") from None
+        else:
             check_flight(one)
-
-
-def flatten(metrics: Mapping, prefix: str = "") -> dict:
-    """The scalar metrics (numbers, booleans, strings, None), nested dicts as dotted names; lists dropped."""
-    out = {}
-    for k, v in metrics.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(flatten(v, name + "."))
-        elif v is None or isinstance(v, (bool, int, float, str)):
-            out[name] = v
+        out.append(one.source)
     return out
 
 
-def fly_row(tables: dict, path: str, seed: int, timeout: float | None) -> dict:
-    """One run on a worker: the scenario from ``tables``, flown with ``seed``; its flattened metrics,
-    or ``error`` (the exception's type and first line). Never raises for a failing run."""
-    t0 = time.perf_counter()
+def _is_row(row: object) -> bool:
+    """A run's row as :func:`fly_row` writes it: ``error`` text and ``run_wall_s``; a run without
+    an error also has its ``success``."""
+    return (isinstance(row, dict) and isinstance(row.get("error"), str) and "run_wall_s" in row
+            and (row["error"] != "" or isinstance(row.get("success"), bool)))
+
+
+def _read_row(path: Path) -> dict | None:
+    """The row in ``path``, or None when there is none to trust (missing, empty, cut short, not a row)."""
     try:
-        from .api import fly
-        sc = _scenario.from_tables(tables, Path(path))
-        row = flatten(fly(sc, seed=seed, timeout=timeout).metrics)
-        row["error"] = ""
-    except Exception as exc:  # noqa: BLE001 - every failure of a run becomes its row
-        text = " ".join(str(exc).split())
-        row = {"error": f"{type(exc).__name__}: {text}" if text else type(exc).__name__}
-    row["run_wall_s"] = time.perf_counter() - t0
-    return row
+        row = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return None
+    return row if _is_row(row) else None
 
 
+def _check_out(out: object) -> Path:
+    """The sweep's folder, refused before anything flies when it, ``runs`` or an output file is in the way."""
+    folder = output_dir(rules.path_arg(out, "out"), create=False)
+    runs = folder / "runs"
+    if runs.exists() and not runs.is_dir():
+        raise UsageError(f"{runs}: is a file, where the sweep keeps its runs; give another --out or move it")
+    for name in _OUTPUTS:
+        if (folder / name).is_dir():
+            raise UsageError(f"{folder / name}: is a folder, where the sweep writes its {name}; give another --out "
+                             "or move it")
+    return folder
 class _Progress:
     """Runs done of total with the ETA on stderr: a bar on a terminal, else a line every 10 %."""
 
@@ -211,35 +290,54 @@ def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[t
 
     Args:
         scenario: a built-in name or a path to a .toml file.
-        vary: scenario keys, written as the validation messages write them, to their values.
-        seeds: a count N (seeds 0..N-1) or the seeds themselves.
+        vary: scenario keys, written as the validation messages write them, to their values
+            (lists, tuples or numpy arrays; each value once; not ``seed``).
+        seeds: a count N (seeds 0..N-1, N <= ``rules.MAX_SEEDS``) or the distinct seeds themselves.
         out: the folder: ``runs/*.json`` (one per run), ``results.csv``, ``summary.json``, ``success.png``.
-        workers: worker processes of the LocalCluster (default: the machine's cores); ignored with
-            ``scheduler``.
-        scheduler: the address of a running Dask scheduler to use instead of a LocalCluster.
+        workers: worker processes of the LocalCluster, 1 to 256 (default: the machine's cores);
+            not with ``scheduler``.
+        scheduler: the address of a running Dask scheduler (``tcp://HOST:PORT``) to use instead of
+            a LocalCluster; refused when nothing answers there.
         overrides: applied to every run (like ``--set``), before the cell's.
         timeout: s of wall time one run may take before it becomes an error row (None: no limit).
         progress: the progress line on stderr.
         figure: draw ``success.png``.
+
+    Every argument is checked, every cell validated (and designed), the folder and the scheduler
+    checked before any run flies; nothing is written before that.
     """
-    from .io import output_dir
-    base = dict(overrides or {})
-    sc = _scenario.load(scenario, base)
+    base = rules.overrides(overrides)
     keys, cells = grid_cells(vary)
-    seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
-    if not seed_list or any(s < 0 for s in seed_list) or len(set(seed_list)) != len(seed_list):
-        raise UsageError(f"seeds {seeds!r}: give a count > 0 or distinct seeds >= 0")
-    _validate(sc, cells)
-    folder = output_dir(out)
-    (folder / "runs").mkdir(exist_ok=True)
+    seed_list = rules.seed_list(seeds)
+    if len(cells) * len(seed_list) > rules.MAX_RUNS:
+        raise UsageError(f"{len(cells)} cells x {len(seed_list)} seeds = {len(cells) * len(seed_list)} runs: "
+                         f"a sweep flies at most {rules.MAX_RUNS}")
+    if scheduler is not None and workers is not None:
+        raise UsageError("workers: sets the size of the local cluster; with scheduler the scheduler's workers fly")
+    workers = None if workers is None else rules.WORKERS(workers)
+    timeout = None if timeout is None else rules.TIMEOUT(timeout)
+    progress, figure = rules.flag(progress, "progress"), rules.flag(figure, "figure")
+    folder = _check_out(out)
+    address = None if scheduler is None else _reachable(scheduler)
+    sc = _scenario.load(rules.path_arg(scenario, "scenario"), base)
+    flown = _validate(sc, cells)
     runs = [(ci, cell, seed, _run_key(str(sc.path), base, cell, seed)) for ci, cell in enumerate(cells)
             for seed in seed_list]
-    done = {key for *_, key in runs if (folder / "runs" / f"{key}.json").is_file()}
-    todo = [r for r in runs if r[3] not in done]
-    bar = _Progress(len(runs), len(done), f"sweep {sc.name}", progress)
-    if todo:
-        _fly_all(sc, todo, folder, workers, scheduler, timeout, bar)
-    rows = [_row(folder, keys, cell, seed, key) for _, cell, seed, key in runs]
+    if len({key for *_, key in runs}) != len(runs):
+        raise RuntimeError("two runs of the grid have one key: a bug of swarm.sweeps")
+    found = {}
+    for *_, key in runs:
+        path = folder / "runs" / f"{key}.json"
+        if path.is_dir():
+            raise UsageError(f"{path}: is a folder, where the sweep writes a run; move it")
+        row = _read_row(path)
+        if row is not None:
+            found[key] = row
+    todo = [r for r in runs if r[3] not in found]
+    bar = _Progress(len(runs), len(found), f"sweep {sc.name}", progress)
+    flown_now = _fly_all(sc, flown, todo, folder, workers, address, timeout, bar) if todo else {}
+    rows = [_row(keys, cell, seed, key, found.get(key) or flown_now[key]) for _, cell, seed, key in runs]
+    output_dir(folder)
     csv_path = _write_csv(folder / "results.csv", keys, rows)
     cells_out = summarize(keys, cells, rows)
     summary = folder / "summary.json"
@@ -247,25 +345,46 @@ def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[t
                          "overrides": base, "runs": len(rows), "cells": cells_out})
     fig = sweep_figure(keys, cells_out, folder / "success.png", title=f"{sc.name}: success rate") if figure else None
     return SweepResult(out=folder, keys=keys, rows=rows, cells=cells_out, csv=csv_path, summary=summary, figure=fig,
-                       ran=len(todo), skipped=len(done))
+                       ran=len(todo), skipped=len(found))
 
 
-def _fly_all(sc, todo: list, folder: Path, workers: int | None, scheduler: str | None, timeout: float | None,
-             bar: _Progress) -> None:
-    """Submit the runs and write each row as it arrives; a run that dies with its workers
-    ``RETRIES + 1`` times, or that never answers, becomes an error row."""
-    import logging
-    from distributed import Client, LocalCluster, as_completed
-    if scheduler:
-        cluster, client = None, Client(scheduler, timeout="10s")
-    else:
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, processes=True, threads_per_worker=1,
-                               dashboard_address=None, silence_logs=logging.ERROR)
-        client = Client(cluster)
+def _reachable(scheduler: object) -> str:
+    """``scheduler`` checked (``rules.scheduler_address``) and answering on its port."""
+    _, host, port = rules.scheduler_address(scheduler)
     try:
+        socket.create_connection((host, port), timeout=5).close()
+    except OSError as exc:
+        raise UsageError(f"--scheduler {scheduler}: nothing answers at {host}:{port} "
+                         f"({exc.strerror or type(exc).__name__})") from None
+    return str(scheduler).strip()
+
+
+def _fly_all(sc, flown: list[dict], todo: list, folder: Path, workers: int | None, scheduler: str | None,
+             timeout: float | None, bar: _Progress) -> dict:
+    """Submit the runs and write each row as it arrives; a run that dies with its workers
+    ``RETRIES + 1`` times, or that never answers, becomes an error row. The rows by run key."""
+    import logging
+
+    from distributed import Client, LocalCluster, as_completed
+    cluster = None
+    try:
+        if scheduler:
+            client = Client(scheduler, timeout="10s")
+        else:
+            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, processes=True, threads_per_worker=1,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
+            client = Client(cluster)
+    except (OSError, TimeoutError, ValueError) as exc:
+        if cluster is not None:
+            cluster.close()
+        where = f"--scheduler {scheduler}" if scheduler else "the local cluster"
+        raise UsageError(f"{where}: cannot start the sweep's workers ({' '.join(str(exc).split())})") from None
+    rows: dict = {}
+    try:
+        (folder / "runs").mkdir(parents=True, exist_ok=True)
         futures = {}
-        for _, cell, seed, key in todo:
-            fut = client.submit(fly_row, _tables(sc, cell), str(sc.path), seed, timeout, key=f"swarm-run-{key}",
+        for ci, _, seed, key in todo:
+            fut = client.submit(fly_row, flown[ci], str(sc.path), seed, timeout, key=f"swarm-run-{key}",
                                 retries=RETRIES, pure=False)
             futures[fut] = key
         for fut in as_completed(futures):
@@ -275,16 +394,20 @@ def _fly_all(sc, todo: list, folder: Path, workers: int | None, scheduler: str |
             except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the run killed its workers
                 row = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}", "run_wall_s": None}
             write_json(folder / "runs" / f"{key}.json", row)
+            rows[key] = row
             bar.tick()
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+    return rows
 
 
-def _row(folder: Path, keys, cell: Mapping, seed: int, key: str) -> dict:
-    row = json.loads((folder / "runs" / f"{key}.json").read_text())
-    return {**{k: cell[k] for k in keys}, "seed": seed, "key": key, **row}
+def _row(keys, cell: Mapping, seed: int, key: str, row: Mapping) -> dict:
+    """A run's row: the varied values, its seed and key (these win over a metric of the same name),
+    then what the run gave."""
+    return {**{k: cell[k] for k in keys}, "seed": seed, "key": key,
+            **{k: v for k, v in row.items() if k not in keys and k not in ("seed", "key")}}
 
 
 def _write_csv(path: Path, keys, rows: list[dict]) -> Path:
@@ -307,15 +430,24 @@ def _cell_text(v):
     return v
 
 
+def _cell_of(keys, values: Mapping) -> tuple:
+    return tuple(canonical(values[k]) for k in keys)
+
+
 def summarize(keys, cells: list[dict], rows: list[dict]) -> list[dict]:
     """Per grid cell: runs, errors, successes, the success rate and its 95 % Wilson interval (error
-    rows count as failures), the worst wall clearance and the worst tracking error over its runs."""
+    rows count as failures), the worst wall clearance and the worst tracking error over its runs.
+    Each row counts in exactly one cell (its values' canonical form): the cells' runs add up to
+    the rows."""
+    by_cell: dict[tuple, list] = {_cell_of(keys, c): [] for c in cells}
+    for r in rows:
+        by_cell[_cell_of(keys, r)].append(r)
     out = []
     for cell in cells:
-        mine = [r for r in rows if all(r[k] == cell[k] for k in keys)]
+        mine = by_cell[_cell_of(keys, cell)]
         ok = sum(1 for r in mine if r.get("success") is True)
-        clear = [r["min_wall_clearance_m"] for r in mine if isinstance(r.get("min_wall_clearance_m"), (int, float))]
-        err = [r["max_tracking_error_m"] for r in mine if isinstance(r.get("max_tracking_error_m"), (int, float))]
+        clear = [r["min_wall_clearance_m"] for r in mine if _number(r.get("min_wall_clearance_m"))]
+        err = [r["max_tracking_error_m"] for r in mine if _number(r.get("max_tracking_error_m"))]
         lo, hi = wilson_interval(ok, len(mine))
         out.append({"values": {k: cell[k] for k in keys}, "runs": len(mine),
                     "errors": sum(1 for r in mine if r.get("error")), "successes": ok,
@@ -325,60 +457,11 @@ def summarize(keys, cells: list[dict], rows: list[dict]) -> list[dict]:
     return out
 
 
+def _number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def sweep_figure(keys, cells: list[dict], path: str | os.PathLike, title: str = "success rate") -> Path:
-    """Success rate over the grid, written to ``path`` (PNG): a curve with the 95 % Wilson interval
-    over one varied key, a heat map (the rate in each cell, annotated) over the first two; further
-    keys are pooled. Non-numeric values are placed in their order."""
-    import matplotlib  # here, not at the top: importing it costs about 0.5 s
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    def axis(k):
-        vals = list(dict.fromkeys(c["values"][k] for c in cells))
-        numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals)
-        return vals, numeric
-
-    def pooled(match):
-        mine = [c for c in cells if all(c["values"][k] == v for k, v in match.items())]
-        runs, ok = sum(c["runs"] for c in mine), sum(c["successes"] for c in mine)
-        return ok, runs
-
-    if len(keys) == 1:
-        vals, numeric = axis(keys[0])
-        x = vals if numeric else list(range(len(vals)))
-        rate, lo, hi = [], [], []
-        for v in vals:
-            ok, runs = pooled({keys[0]: v})
-            r = ok / runs if runs else float("nan")
-            a, b = wilson_interval(ok, runs)
-            rate.append(r), lo.append(r - a), hi.append(b - r)
-        fig, ax = plt.subplots(figsize=(6, 3.8))
-        ax.errorbar(x, rate, yerr=[lo, hi], marker="o", capsize=4, color="tab:blue")
-        ax.set_xlabel(keys[0])
-        if not numeric:
-            ax.set_xticks(x, [str(v) for v in vals])
-        ax.set_ylabel("success rate (95 % Wilson)")
-        ax.set_ylim(-0.03, 1.03)
-        ax.grid(alpha=0.3)
-    else:
-        (xv, _), (yv, _) = axis(keys[0]), axis(keys[1])
-        grid = [[pooled({keys[0]: a, keys[1]: b}) for a in xv] for b in yv]
-        import numpy as np
-        rate = np.array([[ok / n if n else np.nan for ok, n in row] for row in grid])
-        fig, ax = plt.subplots(figsize=(1.1 * len(xv) + 2.5, 0.7 * len(yv) + 2.0))
-        im = ax.imshow(rate, origin="lower", vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
-        for i, row in enumerate(grid):
-            for j, (ok, n) in enumerate(row):
-                ax.text(j, i, f"{ok}/{n}", ha="center", va="center", fontsize=8)
-        ax.set_xticks(range(len(xv)), [f"{v:g}" if isinstance(v, float) else str(v) for v in xv])
-        ax.set_yticks(range(len(yv)), [f"{v:g}" if isinstance(v, float) else str(v) for v in yv])
-        ax.set_xlabel(keys[0])
-        ax.set_ylabel(keys[1])
-        fig.colorbar(im, ax=ax, label="success rate")
-    ax.set_title(title + (f" (pooled over {', '.join(keys[2:])})" if len(keys) > 2 else ""), fontsize=10)
-    fig.tight_layout()
-    out = Path(path)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return out
+    """Success rate over the grid as a PNG at ``path`` (:func:`swarm.sweep_plot.sweep_figure`)."""
+    from .sweep_plot import sweep_figure as draw  # matplotlib: only when drawing
+    return draw(keys, cells, path, title)

@@ -383,3 +383,46 @@ def test_mutated_paper_loads_or_is_refused_on_one_line(tmp_path_factory, text):
             assert FILE_KEY.match(msg) or "not valid TOML" in msg, msg
             return
     assert math.isfinite(sc.duration) and sc.duration > 0 and sc.formation.localizable
+
+
+# ----------------------------------------------------------------------------- physical ranges and sizes
+@pytest.mark.parametrize("setting, key, reason", [
+    ("disturbance.motor.tau=1e20", "disturbance.motor.tau", r"at most 1 s"),
+    ("disturbance.motor.tau=1e12", "disturbance.motor.tau", r"at most 1 s"),
+    ("disturbance.comm.delay=1e6", "disturbance.comm.delay", r"at most 1 s"),
+    ("disturbance.comm.delay=1e300", "disturbance.comm.delay", r"at most 1 s"),
+    ("disturbance.wind.speed=1e6", "disturbance.wind.speed", r"at most 100 m/s"),
+    ("disturbance.wind.velocity=[1e6,0,0]", "disturbance.wind.velocity", r"(must have a )?norm <= 100 m/s"),
+    ("disturbance.wind.drag=[1e300,0,0]", "disturbance.wind.drag", r"at most 10 on every axis"),
+    ("disturbance.wind.linear_drag=[0,0,50]", "disturbance.wind.linear_drag", r"at most 10 on every axis"),
+    ("disturbance.wind.sigma=[0,0,1e4]", "disturbance.wind.sigma", r"at most 50 m/s on every axis"),
+    ("disturbance.wind.airspeed=1e9", "disturbance.wind.airspeed", r"at most 100 m/s"),
+    ("disturbance.motor_fault=[{drone=0,rotor=0,fraction=0.5,t=1e6}]", "disturbance.motor_fault[0].t",
+     r"within the flight, -3 .. 24 s"),
+    ("disturbance.motor_fault=[{drone=0,rotor=0,fraction=0.5,t=-5}]", "disturbance.motor_fault[0].t",
+     r"within the flight"),
+    ("duration=1e9", "duration", r"at most 3600 s"),
+    ("t_start=1e300", "t_start", r"within \[-1e\+06, 1e\+06\]"),
+    ("maneuver.smoothness=100", "maneuver.smoothness", r"between order 4 and 12"),
+    ("noise=1e300", "noise", r"at most 10000 m"),
+])
+def test_values_past_their_physical_bound_are_refused_naming_the_key(capsys, setting, key, reason):
+    err = _refused(capsys, "run", "paper", "--set", setting, match=re.escape(key) + ": (must be )?" + reason)
+    assert "Traceback" not in err
+
+
+def test_counts_a_file_sets_are_bounded(tmp_path, capsys):
+    """Sizes a file sets (physics steps, planner steps of a delay, agents, keyframes) past their bound."""
+    _refused(capsys, "run", "paper", "--set", "rates.physics_dt=1e-5", "--set", "duration=3600",
+             match=r"rates\.physics_dt: 3\.6e\+08 physics steps for the run: at most 5e\+06")
+    _refused(capsys, "run", "paper", "--set", "rates.physics_dt=0.0005", "--set", "rates.planner_dt=0.0005",
+             "--set", "rates.tracker_dt=0.0005", "--set", "disturbance.comm.delay=0.6",
+             match=r"disturbance\.comm\.delay: must be at most 1000 planner steps")
+    tables = copy.deepcopy(PAPER_TABLES)
+    tables["maneuver"]["keyframe"] = [{"t": float(i)} for i in range(1001)]
+    _refused(capsys, "run", _file(tmp_path, tomli_w.dumps(tables)),
+             match=r"maneuver\.keyframe: 1001 tables: at most 1000")
+    tables = copy.deepcopy(PAPER_TABLES)
+    tables["formation"]["nominal"] = [[float(i), 0.0, 0.0] for i in range(1001)]
+    _refused(capsys, "run", _file(tmp_path, tomli_w.dumps(tables)),
+             match=r"formation\.nominal: 1001 agents: at most 1000")

@@ -277,3 +277,48 @@ def test_render_designs_the_maneuver_first(tmp_path):
     import imageio.v3 as iio
     frames = iio.imread(out)
     assert frames.shape[0] == 8 and frames.std() > 5.0
+
+
+# ----------------------------------------------------------------------------- speed bounds, cost, own file
+def test_speeds_outside_their_bounds_name_the_speed(capsys):
+    """A speed past the physical bound is refused by the loader; a speed so slow that the
+    maneuver would outlast the scenario's bound on duration is refused by the design; both name
+    maneuver.speed in one line, and the slow one is refused quickly (the cost does not grow with
+    the maneuver's length)."""
+    import time
+    for speed, reason in ((1e300, r"must be at most 100 m/s"), (1e-3, r"0.001 m/s makes a maneuver of .* over the 3600 s")):
+        t0 = time.perf_counter()
+        assert main(["design", "paper_design", "--set", f"maneuver.speed={speed}"]) == 2
+        err = capsys.readouterr().err
+        assert re.search(r"maneuver\.speed: " + reason, err) and err.count("\n") == 1, err
+        assert time.perf_counter() - t0 < 20
+
+
+def test_the_reports_sampling_does_not_grow_with_the_duration(monkeypatch):
+    """The report samples each keyframe interval a fixed number of times: a maneuver 20 times
+    longer (a 20 times slower cruise) asks for as many samples, and its crossing times scale."""
+    from swarm.planning.design import report
+    sizes = []
+    real = report.np.linspace
+
+    def counting(a, b, num=50, *args, **kw):
+        sizes.append(int(num))
+        return real(a, b, num, *args, **kw)
+    monkeypatch.setattr(report.np, "linspace", counting)
+    fast = swarm.design(swarm.load_scenario("paper_design", overrides={"maneuver.speed": 1.0}))
+    n_fast, sizes[:] = sum(sizes), []
+    slow = swarm.design(swarm.load_scenario("paper_design", overrides={"maneuver.speed": 0.05}))
+    assert slow.duration > 15 * fast.duration
+    assert sum(sizes) <= 2 * n_fast
+    assert len(slow.designed.fits) == len(fast.designed.fits)
+
+
+def test_design_refuses_to_write_over_its_own_file(tmp_path, capsys):
+    src = tmp_path / "d.toml"
+    src.write_text((Path(swarm.scenario.SCENARIO_DIR) / "paper_design.toml").read_text())
+    before = src.read_text()
+    for target in (str(src), str(tmp_path / "." / "d.toml")):
+        assert main(["design", str(src), "-o", target]) == 2
+        err = capsys.readouterr().err
+        assert "is the design file itself" in err and err.count("\n") == 1, err
+        assert src.read_text() == before

@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -144,3 +145,82 @@ def test_a_failing_run_becomes_a_row_on_the_worker_side():
     row = fly_row(sc.source, str(sc.path), 0, 1e-9)
     assert row["error"].startswith("TimeoutError: paper: the run exceeded") and row["run_wall_s"] > 0
     assert os.fspath(sc.path).endswith("paper.toml")
+
+
+# ----------------------------------------------------------------------------- a grid is a set; resume repairs
+VECTOR = {"disturbance.wind.velocity": [[0, 0, 0], [0, 2, 0]], "noise": [0.0, 0.01]}
+ONE_SECOND = {"duration": 1.0}
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--vary", "noise=0,0.0,0.01"], r"vary noise: the value 0.0 is given twice \(0 and 0.0\)"),
+    (["--vary", "noise=0.01,0.01"], r"vary noise: the value 0.01 is given twice"),
+    (["--vary", "disturbance.wind.velocity=[0,2,0],[0.0,2.0,0]"], r"vary disturbance.wind.velocity: the value"),
+    (["--vary", "seed=5,6"], r"vary seed: .*--seeds"),
+    (["--vary", "noise=0", "--seeds", "100000000000000000000"], r"--seeds.*between 1 and 10000"),
+    (["--vary", "noise=0", "--scheduler", ""], r"--scheduler '': not a scheduler address"),
+    (["--vary", "noise=0", "--scheduler", "not an address"], r"not a scheduler address"),
+    (["--vary", "noise=0", "--scheduler", "tcp://127.0.0.1:1"], r"nothing answers at 127.0.0.1:1"),
+])
+def test_a_grid_that_is_not_a_set_of_cells_or_a_bad_scheduler_is_refused_before_anything(tmp_path, capsys, argv,
+                                                                                           match):
+    out = tmp_path / "s"
+    assert main(["sweep", "paper", *argv, "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("swarm") and err.count("\n") == 1 and re.search(match, err), err
+    assert not out.exists()
+
+
+def test_a_designed_scenarios_cells_are_designed_before_any_run(tmp_path, capsys):
+    """design = "auto": the 0.5 m margin leaves the flat slit too small; refused (exit 2) before
+    anything flies, naming the opening and the cell."""
+    out = tmp_path / "s"
+    assert main(["sweep", "paper_design", "--vary", "maneuver.margin=0.1,0.5", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "opening[0]" in err and "maneuver.margin = 0.5" in err and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+def test_an_out_folder_holding_the_sweeps_names_the_wrong_way_is_refused(tmp_path, capsys):
+    for name, make in (("runs", lambda p: p.write_text("x")), ("results.csv", lambda p: p.mkdir()),
+                       ("summary.json", lambda p: p.mkdir())):
+        out = tmp_path / name.replace(".", "_")
+        out.mkdir()
+        make(out / name)
+        assert main(["sweep", "paper", "--vary", "noise=0", "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert f"{out / name}: is a" in err and err.count("\n") == 1, err
+        assert sorted(p.name for p in out.iterdir()) == [name]
+
+
+@pytest.mark.slow
+def test_a_resume_over_damaged_run_files_flies_them_again_and_every_run_counts_once(tmp_path):
+    """A vector-valued grid of 4 cells x 2 seeds; four run files then damaged (empty, cut short,
+    ``[]``, a table of other keys): the resume flies exactly those four. Rows, results.csv and
+    summary.json agree run for run, the rows equal single flights, and the figure is drawn."""
+    out = tmp_path / "s"
+    first = swarm.sweep("paper", VECTOR, seeds=2, out=out, workers=1, overrides=ONE_SECOND, progress=False)
+    assert (first.ran, first.skipped, len(first.rows)) == (8, 0, 8) and not first.errors
+    damaged = [r["key"] for r in first.rows[::2]]
+    for key, text in zip(damaged, ("", '{"error": "", "succ', "[]", '{"foo": 1}')):
+        (out / "runs" / f"{key}.json").write_text(text)
+    again = swarm.sweep("paper", VECTOR, seeds=2, out=out, workers=1, overrides=ONE_SECOND, progress=False)
+    assert (again.ran, again.skipped, len(again.rows)) == (4, 4, 8) and not again.errors
+    assert [r["key"] for r in again.rows] == [r["key"] for r in first.rows]
+    for key in damaged:
+        assert json.loads((out / "runs" / f"{key}.json").read_text())["error"] == ""
+    with open(again.csv) as fh:
+        table = list(csv.DictReader(fh))
+    assert [t["key"] for t in table] == [r["key"] for r in again.rows]
+    summary = json.loads(again.summary.read_text())
+    assert summary["runs"] == 8 == sum(c["runs"] for c in summary["cells"])
+    assert [c["runs"] for c in summary["cells"]] == [2, 2, 2, 2]
+    assert [c["values"] for c in summary["cells"]] == grid_cells(VECTOR)[1]
+    for cell in summary["cells"]:
+        mine = [r for r in again.rows if all(r[k] == v for k, v in cell["values"].items())]
+        assert cell["successes"] == sum(r["success"] for r in mine)
+    assert json.loads(table[2]["disturbance.wind.velocity"]) == [0, 0, 0]
+    assert again.figure.is_file() and again.figure.stat().st_size > 1000
+    for row in (again.rows[0], again.rows[5]):  # a re-flown row, and one flown after the worker kept its parts
+        sc = swarm.load_scenario("paper", overrides={**ONE_SECOND, **{k: row[k] for k in VECTOR}})
+        _same_metrics(row, swarm.fly(sc, seed=row["seed"]).metrics)

@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from . import motion, tables
+from .checks import MAX_STEPS, Check
 from .model import Scenario
 from .overrides import apply_override
 from .paths import read_toml, resolve
@@ -58,8 +59,24 @@ def read(root: Reader, path: Path) -> Scenario:
         root.sub("disturbance", doc="disturbances in physics; the tracker never sees them"),
         fm.n, law, rates, world["altitude"])
     root.finish()
+    _within_bounds(root, head, world, rates, disturbance)
     motion.maneuver_covers_the_run(root, schedule, head["t_start"], head["duration"])
     motion.no_collocated_agents(root, fm, schedule, head["t_start"], head["duration"])
     return Scenario(**head, formation=fm, agent=agent, law=law, gains=gains, schedule=schedule,
                     initial_error=initial_error, **world, rates=rates, success=success, disturbance=disturbance,
                     source=data, design=design)
+
+
+def _within_bounds(root: Reader, head: dict, world: dict, rates, disturbance) -> None:
+    """The rules across tables: a run of at most ``MAX_STEPS`` physics steps, and every motor fault
+    within the flight (from the take-off to the end)."""
+    t0, t1 = head["t_start"] - world["takeoff_time"], head["t_start"] + head["duration"]
+    steps = (head["duration"] + world["takeoff_time"]) / rates.physics_dt
+    if steps > MAX_STEPS:
+        raise root.err("rates.physics_dt", f"{steps:.3g} physics steps for the run: at most {MAX_STEPS:.3g} "
+                                           "(a longer step or a shorter duration)")
+    dr = root.sub("disturbance", doc="disturbances in physics; the tracker never sees them")
+    for i, f in enumerate(disturbance.motor_faults):
+        dr.require(f"motor_fault[{i}].t", f.t, Check("within the flight", lambda v: t0 <= v <= t1,
+                                                   f"must be within the flight, {t0:g} .. {t1:g} s "
+                                                   "(t_start - takeoff_time .. t_start + duration)"))

@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 from ..planning.formation import FollowerMatrix
 from ..planning.maneuver import Keyframe, ManeuverError, Schedule, rotation_from_axis_angle, rotation_from_rpy
 from ..planning.targets import desired_positions
-from .checks import Check, at_least, positive
+from .checks import MAX_LENGTH, MAX_SMOOTHNESS, MAX_SPEED, MAX_TABLES, Check, up_to
 from .model import ManeuverDesign
 from .reader import Reader
 
@@ -26,7 +26,8 @@ def maneuver(mv: Reader, fm: FollowerMatrix, nominal: np.ndarray, m: int,
     b0 = mv.array("start_translation", (3,), np.zeros(3), doc="paper units, b(t) at the first keyframe")
     # default: p* is C^m for the agents and C^3 for the drones (a continuous jerk feed-forward)
     smooth = mv.get("smoothness", int, max(m, 3), default_text="max(order, 3)",
-                    check=Check(">= dynamics.order", lambda v: v >= m, f"must be >= order {m}"),
+                    check=Check(f">= dynamics.order, <= {MAX_SMOOTHNESS}", lambda v: m <= v <= MAX_SMOOTHNESS,
+                                f"must be between order {m} and {MAX_SMOOTHNESS}"),
                     doc="the schedule's continuity: p* is C^smoothness between keyframes")
     if mv.has("design"):
         return _design_spec(mv, fm, nominal, b0, smooth, t_start)
@@ -36,7 +37,8 @@ def maneuver(mv: Reader, fm: FollowerMatrix, nominal: np.ndarray, m: int,
     if not mv.has("keyframe"):
         raise mv.err("keyframe", "missing")
     keys: list[Keyframe] = []
-    for kr in mv.tables("keyframe", doc="the leaders' keyframes, in time order; omitted values carry over"):
+    for kr in mv.tables("keyframe", doc="the leaders' keyframes, in time order; omitted values carry over",
+                        most=MAX_TABLES):
         keys.append(_keyframe(kr, keys[-1] if keys else None, nominal[list(fm.leaders)]))
     if not keys:
         raise mv.err("keyframe", "at least one keyframe is needed")
@@ -54,13 +56,16 @@ def _design_spec(mv: Reader, fm: FollowerMatrix, nominal: np.ndarray, b0: np.nda
            doc="\"auto\": keyframes, t_start and duration computed from the corridor (`swarm design`)")
     if mv.has("keyframe"):
         raise mv.err("keyframe", 'give either keyframes or design = "auto", not both')
-    spec = ManeuverDesign(speed=mv.get("speed", float, check=positive, default_text='required with design = "auto"',
+    speed_check = up_to(MAX_SPEED, "m/s", strict_low=True)
+    spec = ManeuverDesign(speed=mv.get("speed", float, check=speed_check, default_text='required with design = "auto"',
                                        doc="m/s, cruise speed of the design along the corridor"),
-                          margin=mv.get("margin", float, 0.1, check=at_least(0),
+                          margin=mv.get("margin", float, 0.1, check=up_to(10.0, "m"),
                                         doc="m, the design's clearance beyond the drone's collision radius"),
-                          max_speed=mv.get("max_speed", float, float("inf"), check=positive, default_text="none",
+                          max_speed=mv.get("max_speed", float, float("inf"), check=speed_check, default_text="none",
                                            doc="m/s, the most any agent's reference may move (a lab's limit)"),
-                          max_accel=mv.get("max_accel", float, float("inf"), check=positive, default_text="none",
+                          max_accel=mv.get("max_accel", float, float("inf"),
+                                           check=up_to(1000.0, "m/s^2", strict_low=True),
+                                           default_text="none",
                                            doc="m/s^2, the most any agent's reference may accelerate (a lab's limit)"))
     mv.finish()
     rest = Keyframe(t=t_start, scale=1.0, rotation=np.eye(3), velocity=np.zeros(3), shape=nominal[list(fm.leaders)])
@@ -73,7 +78,8 @@ def _keyframe(kr: Reader, prev: Keyframe | None, nominal_shape: np.ndarray) -> K
     t = kr.get("t", float, doc="s, paper time of the keyframe",
                check=Check("after the previous keyframe's t", lambda v: prev is None or v > prev.t,
                            lambda v: f"times out of order ({v} after {prev.t if prev else v})"))
-    scale = kr.get("scale", float, prev.scale if prev else 1.0, check=positive, default_text=f"{carried} (1 at the first)",
+    scale = kr.get("scale", float, prev.scale if prev else 1.0, check=up_to(MAX_LENGTH, strict_low=True),
+                   default_text=f"{carried} (1 at the first)",
                    doc="the formation's scale a(t)")
     if kr.has("rpy_deg") and kr.has("axis_angle_deg"):
         raise kr.err("rpy_deg", "give either rpy_deg or axis_angle_deg, not both")

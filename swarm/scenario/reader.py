@@ -186,10 +186,13 @@ class Reader:
             raise self.err(key, f"expected a table, got {describe(t)}")
         return Reader(self.file, t, f"{self.prefix}{key}.", self.recorder)
 
-    def tables(self, key: str, *, doc: str) -> list[Reader]:
-        """A list of tables (``[[key]]``), each as a reader prefixed ``key[i].``; absent: empty."""
-        self._note(key, "array of tables", [], None, doc, "none")
+    def tables(self, key: str, *, doc: str, most: int | None = None) -> list[Reader]:
+        """A list of tables (``[[key]]``), each as a reader prefixed ``key[i].``; absent: empty;
+        more than ``most`` refused."""
+        self._note(key, "array of tables" + (f" (at most {most})" if most is not None else ""), [], None, doc, "none")
         items = self.parse(key, list) if key in self.table else []
+        if most is not None and len(items) > most:
+            raise self.err(key, f"{len(items)} tables: at most {most}")
         out = []
         for i, item in enumerate(items):
             if not isinstance(item, dict):

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from ..planning.dynamics import Integrator
-from ..planning.formation import FormationError, FollowerMatrix, follower_matrix
+from ..planning.formation import FollowerMatrix, FormationError, follower_matrix
 from ..planning.planner import LAWS, SWITCHINGS
-from .checks import Check, at_least, between, one_of, positive
+from .checks import MAX_AGENTS, MAX_DURATION, MAX_LENGTH, Check, at_least, between, one_of, positive, up_to, within
 from .model import GainSpec, Rates, Success
 from .reader import Reader, all_numbers, describe
 
@@ -28,11 +28,13 @@ def header(root: Reader, path: Path, design: bool = False) -> dict:
     description = root.get("description", str, "", doc="one line shown by `swarm scenarios`")
     seed = root.get("seed", int, 0, check=_SEED,
                     doc="seed of every random draw (initial errors, measurement noise, gusts, packet loss)")
-    t_start = root.get("t_start", float, 0.0, doc="s, paper time at which the run starts")
+    t_start = root.get("t_start", float, 0.0, check=within(-1e6, 1e6, unit="s"),
+                       doc="s, paper time at which the run starts")
     duration = 0.0 if design else root.get(
-        "duration", float, check=positive, default_text='required (computed with maneuver.design = "auto")',
+        "duration", float, check=up_to(MAX_DURATION, "s", strict_low=True),
+        default_text='required (computed with maneuver.design = "auto")',
         doc="s, length of the run from t_start")
-    noise = root.get("noise", float, 0.0, check=at_least(0),
+    noise = root.get("noise", float, 0.0, check=up_to(MAX_LENGTH, "m"),
                      doc="m, standard deviation of the drones' position measurement noise")
     return dict(name=name, description=description, path=path, seed=seed, t_start=t_start, duration=duration,
                 noise=noise)
@@ -59,7 +61,9 @@ def _index_map(fr: Reader, tab: dict, key: str, numbers: bool) -> dict[int, list
 
 def formation(fr: Reader) -> tuple[FollowerMatrix, np.ndarray]:
     """``[formation]``: the nominal shape r, the leaders and the follower graph (eq. (pao))."""
-    nominal = fr.array("nominal", (None, 3), doc="paper units, the nominal formation r: one row (x, y, z) per agent")
+    nominal = fr.array("nominal", (None, 3), doc="paper units, the nominal formation r: one row (x, y, z) per agent",
+                       check=Check(f"at most {MAX_AGENTS} agents", lambda a: len(a) <= MAX_AGENTS,
+                                   lambda a: f"{len(a)} agents: at most {MAX_AGENTS}"))
     leaders = fr.indices("leaders", doc="the leaders' agent indices; the other agents are followers")
     nb_raw = fr.get("neighbors", dict, type_text="table { follower index = list of agent indices }",
                     doc="each follower's neighbour set N_i (agents whose outputs it receives)")
@@ -83,7 +87,7 @@ def dynamics(dy: Reader) -> tuple[Integrator, str, float]:
                  doc="output matrix C of y = C x (x stacks p and its m - 1 derivatives)")
     agent = Integrator.positions(m) if c is None else Integrator(m=m, C=c)
     law = dy.get("law", str, "follower1", check=one_of(LAWS, "law"), doc="the followers' control law")
-    initial_error = dy.get("initial_error", float, 0.0, check=at_least(0, "m"),
+    initial_error = dy.get("initial_error", float, 0.0, check=up_to(MAX_LENGTH, "m"),
                            doc="m, random offset of the planner agents' initial positions")
     dy.finish()
     return agent, law, initial_error
@@ -127,9 +131,12 @@ def gains(gn: Reader, m: int) -> GainSpec:
 
 def rates(rt: Reader) -> Rates:
     """``[rates]``: the physics, planner and tracker steps."""
-    out = Rates(physics_dt=rt.get("physics_dt", float, 0.002, check=positive, doc="s, MuJoCo's time step"),
-                planner_dt=rt.get("planner_dt", float, 0.004, check=positive, doc="s, the planner's RK4 step"),
-                tracker_dt=rt.get("tracker_dt", float, 0.002, check=positive, doc="s, period of the drones' trackers"))
+    out = Rates(physics_dt=rt.get("physics_dt", float, 0.002, check=within(1e-5, 0.05, unit="s"),
+                                  doc="s, MuJoCo's time step"),
+                planner_dt=rt.get("planner_dt", float, 0.004, check=positive,
+                                  doc="s, the planner's RK4 step"),
+                tracker_dt=rt.get("tracker_dt", float, 0.002, check=positive,
+                                  doc="s, period of the drones' trackers"))
     for key in ("planner_dt", "tracker_dt"):
         rt.require(key, getattr(out, key), Check("a whole multiple of physics_dt", _multiple_of(out.physics_dt),
                                                  f"must be a whole multiple of physics_dt ({out.physics_dt})"))

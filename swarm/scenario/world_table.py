@@ -7,7 +7,9 @@ from pathlib import Path
 import numpy as np
 
 from ..world.corridor import Corridor, Opening, Wall
-from .checks import Check, at_least, one_of, positive, within
+from .checks import MAX_LENGTH, MAX_TABLES, Check, one_of, up_to, within
+
+_SIZE = up_to(MAX_LENGTH, "m", strict_low=True)
 from .paths import drone_file
 from .reader import Reader
 
@@ -16,11 +18,11 @@ __all__ = ["world", "corridor"]
 
 def world(wd: Reader, path: Path) -> dict:
     """The ``[world]`` keys of :class:`.model.Scenario` (``drone`` resolved to a file)."""
-    length_scale = wd.get("length_scale", float, 1.0, check=positive, doc="m per paper unit")
+    length_scale = wd.get("length_scale", float, 1.0, check=up_to(1000.0, strict_low=True), doc="m per paper unit")
     altitude = wd.get("altitude", float, 0.0, doc="m, height of the paper's origin (z = 0) in the world")
     start = wd.get("start", str, "hover", check=one_of(("hover", "ground")),
                    doc="the drones start hovering at their first reference, or on the ground")
-    takeoff = wd.get("takeoff_time", float, 0.0, check=at_least(0),
+    takeoff = wd.get("takeoff_time", float, 0.0, check=up_to(600.0, "s"),
                      doc="s before t_start spent climbing from the ground (start = \"ground\")")
     wd.require("takeoff_time", takeoff, Check('> 0 with start = "ground"', lambda v: start != "ground" or v > 0,
                                               'must be positive with start = "ground" (the climb to the first reference)'))
@@ -38,15 +40,18 @@ def world(wd: Reader, path: Path) -> dict:
 
 def corridor(cr: Reader) -> Corridor:
     """``[world.corridor]``: a box along x with its walls (inside it, apart from each other)."""
-    width = cr.get("width", float, check=positive, doc="m, the corridor spans y in [-width/2, width/2]")
-    height = cr.get("height", float, check=positive, doc="m, from the floor at z = 0")
-    x_min = cr.get("x_min", float, doc="m, where the corridor begins along x")
+    width = cr.get("width", float, check=_SIZE, doc="m, the corridor spans y in [-width/2, width/2]")
+    height = cr.get("height", float, check=_SIZE, doc="m, from the floor at z = 0")
+    x_min = cr.get("x_min", float, check=within(-MAX_LENGTH, MAX_LENGTH, unit="m"),
+                   doc="m, where the corridor begins along x")
     x_max = cr.get("x_max", float, doc="m, where the corridor ends along x",
-                   check=Check("> x_min", lambda v: v > x_min, "must be greater than x_min"))
+                   check=Check(f"> x_min, <= {MAX_LENGTH:g}", lambda v: x_min < v <= MAX_LENGTH,
+                               f"must be greater than x_min and at most {MAX_LENGTH:g} (m)"))
     ceiling = cr.get("ceiling", bool, True, doc="whether the corridor has a ceiling at z = height")
     walls: list[Wall] = []
     names: set[str] = set()
-    for wi, wr in enumerate(cr.tables("wall", doc="passage walls across the corridor, each with its openings")):
+    for wi, wr in enumerate(cr.tables("wall", most=MAX_TABLES,
+                                      doc="passage walls across the corridor, each with its openings")):
         wall = _wall(wr, wi, width, height, x_min, x_max, names)
         for other in walls:
             if abs(other.x - wall.x) < (other.thickness + wall.thickness) / 2:
@@ -62,12 +67,12 @@ def _wall(wr: Reader, wi: int, width: float, height: float, x_min: float, x_max:
     wname = wr.get("name", str, f"wall{wi}", default_text='"wallI" (I: its index)',
                    doc="the wall's name, in verdicts and contacts (unique)")
     x = wr.get("x", float, doc="m, the wall plane's position along the corridor")
-    th = wr.get("thickness", float, 0.2, check=positive, doc="m")
+    th = wr.get("thickness", float, 0.2, check=_SIZE, doc="m")
     wr.require("x", x, Check("inside the corridor: x_min < x - thickness/2, x + thickness/2 < x_max",
                              lambda v: x_min < v - th / 2 and v + th / 2 < x_max,
                              f"wall at x={x} is outside the corridor [{x_min}, {x_max}]"))
     ops = []
-    for oi, orr in enumerate(wr.tables("opening", doc="the wall's openings (rectangles, possibly rotated)")):
+    for oi, orr in enumerate(wr.tables("opening", most=MAX_TABLES, doc="the wall's openings (rectangles, possibly rotated)")):
         op = _opening(orr, f"{wname}-opening{oi}")
         # every corner of the (rotated) opening must lie inside the wall
         c, s = np.cos(np.radians(op.angle_deg)), np.sin(np.radians(op.angle_deg))
@@ -91,9 +96,9 @@ def _opening(orr: Reader, default_name: str) -> Opening:
                               doc="the opening's name, in verdicts (unique across walls)"),
                  y=orr.get("y", float, 0.0, doc="m, the centre's y in the wall plane"),
                  z=orr.get("z", float, doc="m, the centre's height above the floor (world frame)"),
-                 width=orr.get("width", float, check=positive,
+                 width=orr.get("width", float, check=_SIZE,
                                doc="m, along the wall before rotation; every corner lies inside the wall"),
-                 height=orr.get("height", float, check=positive, doc="m"),
+                 height=orr.get("height", float, check=_SIZE, doc="m"),
                  angle_deg=orr.get("angle_deg", float, 0.0, check=within(-180, 180, unit="deg"),
                                    doc="deg, rotation in the wall plane about the corridor axis x"))
     orr.finish()

@@ -29,6 +29,9 @@ tracker, ``data.ctrl``: ``Tracker.on_data``), ``mj_step`` and a compiled check f
 crossings; the products of the reference propagation stay numpy's own, so the logs are the
 same numbers as a step-by-step loop's.
 
+MuJoCo's warnings (an unstable simulation) are recorded, not printed and not logged to a file in
+the working folder (:mod:`swarm.world.mjwarnings`): ``Flight.mujoco_warnings`` is their one line.
+
 Disturbances (``[disturbance]``, :mod:`swarm.world.disturbance`) act between the tracker and
 MuJoCo: the motor model on the ctrl, the wind's drag in ``xfrc_applied``; communication faults
 live in the planner (:mod:`swarm.planning.comm`). Each is off unless the scenario turns it on,
@@ -51,6 +54,7 @@ from ..planning.planner import Planner
 from ..planning.targets import desired_positions
 from ..progress import progress_bar
 from ..threads import single_blas_thread
+from . import mjwarnings
 from .disturbance import Disturbances
 from .drone import DroneModel
 from .feed import Interval, PlanFeed
@@ -68,6 +72,8 @@ if TYPE_CHECKING:
 
 __all__ = ["SwarmSim", "simulate", "Flight", "Observer", "PLAN_AHEAD"]
 
+mjwarnings.install()  # before any model steps: MuJoCo's warnings never reach the terminal or a file
+
 PLAN_AHEAD = 64  # planner steps computed at once when the planner may run ahead (simulate)
 
 Observer = Callable[[float, np.ndarray, np.ndarray, np.ndarray], None]
@@ -75,10 +81,12 @@ Observer = Callable[[float, np.ndarray, np.ndarray, np.ndarray], None]
 
 @dataclass(frozen=True)
 class Flight:
-    """What :func:`simulate` returns: the metrics and the log's arrays (:mod:`swarm.world.flightlog`)."""
+    """What :func:`simulate` returns: the metrics, the log's arrays (:mod:`swarm.world.flightlog`)
+    and MuJoCo's warnings during the run as one line (None: none)."""
 
     metrics: FlightMetrics
     log: dict = field(default_factory=dict, repr=False)
+    mujoco_warnings: str | None = None
 
 
 class SwarmSim:
@@ -263,6 +271,7 @@ def simulate(sim: SwarmSim, log_dt: float = 0.02, progress: bool = False, timeou
     called at every logged step with (t s, pos (N, 3), quat (N, 4) w x y z, references (N, 3)),
     e.g. a live view; it sees copies and cannot change the flight."""
     sim.plan_ahead()
+    mjwarnings.reset()
     with single_blas_thread():
         return _simulate(sim, log_dt, progress, timeout, observer)
 
@@ -312,7 +321,8 @@ def _simulate(sim: SwarmSim, log_dt: float, progress: bool, timeout: float | Non
     arrays["ref_star"] = sc.length_scale * star + [0, 0, sc.altitude]
     passages = passage_verdicts(walls, crossings, {w.name: [None if v is None else v[1] for v in inside[w.name]]
                                                    for w in walls}, n)
-    return Flight(metrics=flight_metrics(sim, log, arrays, passages, sat_steps, steps, total, wall), log=arrays)
+    return Flight(metrics=flight_metrics(sim, log, arrays, passages, sat_steps, steps, total, wall), log=arrays,
+                  mujoco_warnings=mjwarnings.line(sim.data))
 
 
 _crossed = compiled(_crossed)

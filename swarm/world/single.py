@@ -13,6 +13,7 @@ import numpy as np
 
 from ..seeds import stream
 from ..threads import single_blas_thread
+from . import mjwarnings
 from .disturbance import Disturbance, Motors, WindField, drag_model
 from .drone import load_drone
 from .scene import build_scene
@@ -53,6 +54,7 @@ def fly_single(drone_path, kind: str, speed: float, duration: float, physics_dt:
     ctrl_log, delivered_log = np.zeros((steps, 4)), np.zeros((steps, 4))
     tilt = np.zeros(steps)
     sat = 0
+    mjwarnings.reset()  # MuJoCo's warnings are counted here, not printed or logged to a file
     warn0 = sum(int(w.number) for w in data.warning)
     t0 = time.perf_counter()
     with single_blas_thread():

@@ -55,9 +55,11 @@ from .report import _assemble
 from .timing import _min_duration as _min_duration  # the tests check its closed form
 from .timing import _NoRoom, _Timing
 
-__all__ = ["DroneLimits", "DesignError", "OpeningFit", "Design", "design_maneuver", "GRAVITY", "SETTLE_END", "SETTLE_TIME"]
+__all__ = ["DroneLimits", "DesignError", "OpeningFit", "Design", "design_maneuver", "GRAVITY", "SETTLE_END",
+           "SETTLE_TIME", "MAX_MANEUVER"]
 
-SHORTEN_WEIGHTS = (1.0, 10.0, 100.0)  # tried in turn on the shapes either side of a gap too short to reshape in
+SHORTEN_WEIGHTS = (1.0, 10.0, 100.0)
+MAX_MANEUVER = 3600.0  # s, the longest maneuver a design may give (the scenario's bound on duration)  # tried in turn on the shapes either side of a gap too short to reshape in
 
 
 def design_maneuver(fm: FollowerMatrix, corridor, limits: DroneLimits, *, speed: float, margin: float,
@@ -99,10 +101,19 @@ def design_maneuver(fm: FollowerMatrix, corridor, limits: DroneLimits, *, speed:
             _no_room(exc, walls, groups, fr, corridor)  # then: refused at the start or the end
             merged_for = (groups[k - 2].walls[-1], groups[k - 1].walls[0], exc.detail)  # merge groups k-1 and k (1-based) and fit again
             members = members[:k - 2] + [members[k - 2] + members[k - 1]] + members[k:]
+    _within_duration(events, asked)
     if speed < asked:
         timing.notes.insert(0, f"cruises at {speed:g} m/s, the agents' speed limit, not the {asked:g} m/s asked")
     return _assemble(fm, fr, groups, walls, events, timing, limits, speed, margin, delta, t_start, smoothness)
 
+
+
+def _within_duration(events, speed: float) -> None:
+    """Refuse a maneuver (from rest, through every wall, to rest) that lasts over ``MAX_MANEUVER``."""
+    total = sum(2 * (b.X - a.X) / (a.v + b.v) for a, b in zip(events, events[1:])) + SETTLE_END
+    if not total <= MAX_MANEUVER:
+        raise DesignError("maneuver.speed", f"{speed:g} m/s makes a maneuver of {total:.4g} s, over the "
+                                            f"{MAX_MANEUVER:g} s a scenario may last: give a higher speed")
 
 
 def _walls(corridor, limits: DroneLimits, margin: float):

@@ -10,6 +10,8 @@ from .fit import _Group
 from .geometry import _Frame, _Opening
 from .records import GRAVITY, SETTLE_END, Design, DesignError, OpeningFit
 
+SAMPLES = 401  # samples of each keyframe interval where the report reads the crossing times and speeds
+
 
 def _assemble(fm, fr, groups, walls, events, timing, limits, speed, margin, delta, t_start, smoothness) -> Design:
     """Keyframes from the events, the schedule, its checks and the report."""
@@ -71,7 +73,8 @@ def _fits(k, g: _Group, walls, events, times, schedule, fr, limits, delta) -> li
     """The report of group k's walls."""
     held = [t for t, e in zip(times, events) if e.shape == k]
     P = fr.R @ g.M.T + g.d
-    tt = np.linspace(times[0], times[-1], int((times[-1] - times[0]) / 0.005) + 2)
+    # a fixed number of samples per keyframe interval: the cost does not grow with the duration
+    tt = np.unique(np.concatenate([np.linspace(a, b, SAMPLES) for a, b in zip(times, times[1:])] or [times[:1]]))
     X = fr.L * schedule.broadcast(tt, 0).translation[0][:, 0]
     V = fr.L * schedule.broadcast(tt, 1).translation[1][:, 0]
     A = g.M

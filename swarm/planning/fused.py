@@ -38,7 +38,7 @@ class FusedRK4:
     matrix-vector products.
     """
 
-    def __init__(self, pl: "Planner"):
+    def __init__(self, pl: Planner):
         self.pl = pl
         N = pl.s.size
         nl, nf, q = pl.nl, pl.nf, pl.agent.C.shape[0]
@@ -162,12 +162,23 @@ def _implicit_step(s, Phi, Gk, Ks, Ginv, Lam, sigma, y, a, out):
     a = Ks y, sigma = -Gam^-1 a. If that sigma is inside the box (sliding) the step is finished,
     out = y + Lam sigma, and True is returned; otherwise sigma holds the unconstrained solution
     and False (the caller solves the relay problem)."""
-    y[:] = np.dot(Phi, s) + Gk
-    a[:] = np.dot(Ks, y)
-    sigma[:] = -np.dot(Ginv, a)
-    if np.max(np.abs(sigma)) > 1.0:
+    d = np.dot(Phi, s)
+    for r in range(y.size):  # loops, not slice assignments: numba compiles those for seconds
+        y[r] = d[r] + Gk[r]
+    d = np.dot(Ks, y)
+    for k in range(a.size):
+        a[k] = d[k]
+    d = np.dot(Ginv, a)
+    inside = True
+    for k in range(sigma.size):
+        sigma[k] = -d[k]
+        if abs(sigma[k]) > 1.0:
+            inside = False
+    if not inside:
         return False
-    out[:] = y + np.dot(Lam, sigma)
+    d = np.dot(Lam, sigma)
+    for r in range(out.size):
+        out[r] = y[r] + d[r]
     return True
 
 
@@ -180,7 +191,8 @@ def _fused_step(s, Tb, x2, x3, x4, C21, C31, C32, C41, C42, C43, Big, Gk, phi, z
     """One fused stage-wise RK4 step (see FusedRK4); z holds [s; sigma_1..4] on return."""
     n = s.size
     S = C21.shape[0]
-    z[:n] = s
+    for r in range(n):
+        z[r] = s[r]
     b = np.dot(Tb, s)
     s1 = z[n:n + S]
     s2 = z[n + S:n + 2 * S]
@@ -190,7 +202,9 @@ def _fused_step(s, Tb, x2, x3, x4, C21, C31, C32, C41, C42, C43, Big, Gk, phi, z
     _sgn_into(b[S:2 * S] + x2 + np.dot(C21, s1), phi, s2)
     _sgn_into(b[2 * S:3 * S] + x3 + np.dot(C31, s1) + np.dot(C32, s2), phi, s3)
     _sgn_into(b[3 * S:] + x4 + np.dot(C41, s1) + np.dot(C42, s2) + np.dot(C43, s3), phi, s4)
-    out[:] = np.dot(Big, z) + Gk
+    d = np.dot(Big, z)
+    for r in range(out.size):
+        out[r] = d[r] + Gk[r]
 
 
 _input, _implicit_step, _sgn_into, _fused_step = compiled(_input, _implicit_step, _sgn_into, _fused_step)

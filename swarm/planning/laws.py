@@ -29,7 +29,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+
+from ..compiled import compiled
 
 __all__ = ["LAW_CODES", "HELD", "SIGN", "SATURATED", "Loop", "make_loop", "rhs_into", "rk4_into", "sliding_into",
            "implicit_step_into", "relay_gauss_seidel"]
@@ -106,22 +107,38 @@ def _sliding(P, X, eta, rel, comm0):
     else:                                               # eq. (follower), (follower1), (rea)
         z = _couple(P, X if P.law == 3 else eta)
         if comm0.shape[0]:
-            z = z + comm0
+            _add_into(z, comm0, P.nl - P.nl, 1.0)
     return np.dot(z, P.Kt)
 
 
 def sliding_into(P, s, comm0, v):
     """The followers' sliding variables v (nf, 3) of the flat state s."""
     X, eta, rel = _views(P, s)
-    v[:] = _sliding(P, X, eta, rel, comm0)
+    vf = _sliding(P, X, eta, rel, comm0)
+    for a in range(vf.shape[0]):
+        for k in range(3):
+            v[a, k] = vf[a, k]
 
 
 def _chain(Z, u, out):
     """out = Z A^T + u B^T for the integrator chain: rows of (m, 3) blocks shifted up one block,
     u in the last block."""
     m3 = Z.shape[1]
-    out[:, :m3 - 3] = Z[:, 3:]
-    out[:, m3 - 3:] = u
+    for i in range(Z.shape[0]):
+        for k in range(m3 - 3):
+            out[i, k] = Z[i, k + 3]
+        for k in range(3):
+            out[i, m3 - 3 + k] = u[i, k]
+
+
+def _add_into(dst, src, row0, f):
+    """dst[row0:] += f src for (rows, cols) src, f = 1 or -1 (exact: x + (-y) is x - y).
+
+    Loops, not array expressions or slice assignments: numba takes seconds to compile those,
+    and the arithmetic per element is the same."""
+    for i in range(src.shape[0]):
+        for k in range(src.shape[1]):
+            dst[row0 + i, k] += f * src[i, k]
 
 
 def rhs_into(P, s, rho, noise, sigma, mode, phi, comm0, comm1, ds, u, v):
@@ -132,35 +149,52 @@ def rhs_into(P, s, rho, noise, sigma, mode, phi, comm0, comm1, ds, u, v):
     ``comm0`` (nf, 3m), ``comm1`` (nf, q): the held corrections of what the followers received
     (empty without communication faults). The small dense products are BLAS calls, as numpy's."""
     nl = P.nl
+    zero = nl - nl  # an int64, not the literal 0: one specialisation of _add_into
     X, eta, rel = _views(P, s)
     dX, deta, drel = _views(P, ds)
-    y = np.dot(X, P.Ct) + noise
-    innov = np.dot(eta, P.Ct) - y
-    u[:nl] = np.dot(eta[:nl], P.Kbt) + rho              # eq. (vi2)
-    v[:] = _sliding(P, X, eta, rel, comm0)
-    if mode == HELD:
-        sg = sigma
-    elif mode == SIGN:
-        sg = np.sign(v)
-    else:
-        sg = np.minimum(np.maximum(v / phi, -1.0), 1.0)
-    u[nl:] = P.c1 * v + P.c2 * sg
+    y = np.dot(X, P.Ct)
+    _add_into(y, noise, zero, 1.0)
+    innov = np.dot(eta, P.Ct)
+    _add_into(innov, y, zero, -1.0)
+    ul = np.dot(eta[:nl], P.Kbt)                        # eq. (vi2)
+    _add_into(ul, rho, zero, 1.0)
+    vf = _sliding(P, X, eta, rel, comm0)
+    for i in range(nl):
+        for k in range(3):
+            u[i, k] = ul[i, k]
+    for a in range(vf.shape[0]):
+        for k in range(3):
+            v[a, k] = vf[a, k]
+            if mode == HELD:
+                sg = sigma[a, k]
+            elif mode == SIGN:
+                sg = np.sign(v[a, k])
+            else:
+                sg = np.minimum(np.maximum(v[a, k] / phi, -1.0), 1.0)
+            u[nl + a, k] = P.c1 * v[a, k] + P.c2 * sg
     _chain(X, u, dX)
     _chain(eta, u, deta)
-    deta += np.dot(innov, P.Lt)
+    _add_into(deta, np.dot(innov, P.Lt), zero, 1.0)
     if P.law <= 1:                                      # the followers' observers: c1 L W (C eta - y)
         ci = _couple(P, innov)
         if comm1.shape[0]:
-            ci = ci + comm1
-        deta[nl:] += np.dot(P.c1 * ci, P.Lt)
+            _add_into(ci, comm1, zero, 1.0)
+        for a in range(ci.shape[0]):
+            for k in range(ci.shape[1]):
+                ci[a, k] = P.c1 * ci[a, k]
+        _add_into(deta, np.dot(ci, P.Lt), nl, 1.0)
     elif P.law == 2:                                    # one relative-state observer per edge
         du = np.empty((P.e_i.size, 3))
         dy = np.empty((P.e_i.size, y.shape[1]))
         for e in range(P.e_i.size):
-            du[e] = u[P.e_i[e]] - u[P.e_j[e]]
-            dy[e] = y[P.e_i[e]] - y[P.e_j[e]]
+            for k in range(3):
+                du[e, k] = u[P.e_i[e], k] - u[P.e_j[e], k]
+            for k in range(y.shape[1]):
+                dy[e, k] = y[P.e_i[e], k] - y[P.e_j[e], k]
         _chain(rel, du, drel)
-        drel += np.dot(np.dot(rel, P.Ct) - dy, P.Lt)
+        ry = np.dot(rel, P.Ct)
+        _add_into(ry, dy, zero, -1.0)
+        _add_into(drel, np.dot(ry, P.Lt), zero, 1.0)
     # (under rea and followerr the followers' own observers are unused; leaders keep theirs)
 
 
@@ -168,13 +202,20 @@ def rk4_into(P, s, rho, noise, sigma, mode, phi, comm0, comm1, h, out, u, v):
     """One classical RK4 step of :func:`rhs_into` from s into ``out``; u and v of the first
     stage. ``rho`` (3, nl, 3): the exogenous input at t, t + h/2, t + h."""
     N = s.size
-    k1, k2, k3, k4 = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
+    k1, k2, k3, k4, x = np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N)
     uu, vv = np.empty_like(u), np.empty_like(v)
     rhs_into(P, s, rho[0], noise, sigma, mode, phi, comm0, comm1, k1, u, v)
-    rhs_into(P, s + h / 2 * k1, rho[1], noise, sigma, mode, phi, comm0, comm1, k2, uu, vv)
-    rhs_into(P, s + h / 2 * k2, rho[1], noise, sigma, mode, phi, comm0, comm1, k3, uu, vv)
-    rhs_into(P, s + h * k3, rho[2], noise, sigma, mode, phi, comm0, comm1, k4, uu, vv)
-    out[:] = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    for r in range(N):
+        x[r] = s[r] + h / 2 * k1[r]
+    rhs_into(P, x, rho[1], noise, sigma, mode, phi, comm0, comm1, k2, uu, vv)
+    for r in range(N):
+        x[r] = s[r] + h / 2 * k2[r]
+    rhs_into(P, x, rho[1], noise, sigma, mode, phi, comm0, comm1, k3, uu, vv)
+    for r in range(N):
+        x[r] = s[r] + h * k3[r]
+    rhs_into(P, x, rho[2], noise, sigma, mode, phi, comm0, comm1, k4, uu, vv)
+    for r in range(N):
+        out[r] = s[r] + h / 6 * (k1[r] + 2 * k2[r] + 2 * k3[r] + k4[r])
 
 
 def implicit_step_into(P, s, rho, noise, zero, c0, c1, h, g_ptr, g_idx, g_val, diag, l_ptr, l_idx, l_val, tol,
@@ -186,7 +227,8 @@ def implicit_step_into(P, s, rho, noise, zero, c0, c1, h, g_ptr, g_idx, g_val, d
     sweeps, or -1 (the caller finishes the step with block principal pivoting)."""
     nf = zero.shape[0]
     v = np.empty((nf, 3))
-    rk4_into(P, s, rho, noise, zero, HELD, 0.0, c0, c1, h, out, u, v)
+    held = np.int64(HELD)  # an int64 as from Python, not the literal: one specialisation of rk4_into
+    rk4_into(P, s, rho, noise, zero, held, 0.0, c0, c1, h, out, u, v)
     sliding_into(P, out, c0, v)
     for k in range(3 * nf):
         a[k] = v[k // 3, k % 3]
@@ -229,14 +271,6 @@ def relay_gauss_seidel(indptr, indices, data, diag, a, sigma, tol, max_sweeps):
     return -1
 
 
-# Compiled here, not by decorators: mutation testing (mutmut) leaves decorated functions alone,
-# and runs these as Python under NUMBA_DISABLE_JIT=1 (docs/mutation.md).
-_views = njit(cache=True)(_views)
-_couple = njit(cache=True)(_couple)
-_sliding = njit(cache=True)(_sliding)
-sliding_into = njit(cache=True)(sliding_into)
-_chain = njit(cache=True)(_chain)
-rhs_into = njit(cache=True)(rhs_into)
-rk4_into = njit(cache=True)(rk4_into)
-implicit_step_into = njit(cache=True)(implicit_step_into)
-relay_gauss_seidel = njit(cache=True)(relay_gauss_seidel)
+(_views, _couple, _add_into, _sliding, sliding_into, _chain, rhs_into, rk4_into, implicit_step_into,
+ relay_gauss_seidel) = compiled(_views, _couple, _add_into, _sliding, sliding_into, _chain, rhs_into, rk4_into,
+                                implicit_step_into, relay_gauss_seidel)

@@ -42,8 +42,9 @@ from math import exp
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
 from scipy.linalg import expm, solve_continuous_lyapunov
+
+from ..compiled import compiled
 
 if TYPE_CHECKING:  # annotations only: the scenario reads these dataclasses without loading MuJoCo
     from .drone import DroneModel
@@ -218,7 +219,6 @@ def _sqrt_psd(Q: np.ndarray) -> np.ndarray:
     return vecs * np.sqrt(np.maximum(vals, 0.0))
 
 
-@njit(cache=True)
 def _dryden_step(x, phi, chol, xi):
     for a in range(3):
         for i in range(x.shape[2]):
@@ -274,14 +274,12 @@ class WindField:
                 "max_drag_component_N": self.max_force}
 
 
-@njit(cache=True)
 def _quat_mat(q0, q1, q2, q3, r):
     r[0, 0], r[0, 1], r[0, 2] = 1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)
     r[1, 0], r[1, 1], r[1, 2] = 2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 - q0 * q1)
     r[2, 0], r[2, 1], r[2, 2] = 2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)
 
 
-@njit(cache=True)
 def _drag(qpos, qvel, qp, qv, axes, quad, lin, w, base, out):
     """out[i] = R (f(R^T (v_i - w_i)) - f(R^T (v_i - base))), R = the box axes in the world frame."""
     rb = np.empty((3, 3))
@@ -306,7 +304,6 @@ def _drag(qpos, qvel, qp, qv, axes, quad, lin, w, base, out):
                 out[i, a] += r[a, b] * f
 
 
-@njit(cache=True)
 def _wind_step(qpos, qvel, qp, qv, axes, quad, lin, x, phi, chol, c, xi, still, w, base, force, xfrc, bodies, add,
                stats):
     """One physics step of the wind: the gusts advance (x: (3, 2, n), or (3, 2, 0) without gusts),
@@ -359,7 +356,6 @@ class Motors:
         return self.out
 
 
-@njit(cache=True)
 def _lag(cmd, state, alpha, beta, gain, out):
     for i in range(cmd.shape[0]):
         for a in range(cmd.shape[1]):
@@ -420,3 +416,6 @@ class Disturbances:
             motor["max_lag_ctrl"] = self.motors.max_lag  # largest |delivered - command| (N for rotors)
         return {"enabled": d.enabled, "wind": wind, "motor": motor, "motor_faults": fault_records,
                 "comm": comm if comm is not None else {"enabled": False}}
+
+
+_dryden_step, _quat_mat, _drag, _wind_step, _lag = compiled(_dryden_step, _quat_mat, _drag, _wind_step, _lag)

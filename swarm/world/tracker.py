@@ -23,8 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from ..compiled import compiled
 from .drone import DroneModel
 
 __all__ = ["TrackerGains", "Tracker", "Reference", "track_from_data"]
@@ -271,8 +271,4 @@ def test_reference(kind: str, t: np.ndarray, speed: float, start: np.ndarray):
     return pos, vel, acc, jerk
 
 
-# Compiled here, not by decorators: mutation testing (mutmut) leaves decorated functions alone,
-# and runs these as Python under NUMBA_DISABLE_JIT=1 (docs/mutation.md).
-track_from_data = njit(cache=True)(track_from_data)
-_max_scale = njit(cache=True)(_max_scale)
-_track = njit(cache=True)(_track)
+track_from_data, _max_scale, _track = compiled(track_from_data, _max_scale, _track)

@@ -8,12 +8,13 @@ hands both to the physics loop (:func:`make_sim`).
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .planning.dynamics import (C2_MARGIN, GainError, Gains, Integrator, c2_measured, design_gains,
-                                leader_transient_sup)
+from .cache import content_key, load_entry, store_entry
+from .planning.dynamics import C2_MARGIN, GainError, Gains, Integrator, c2_measured, design_gains, leader_transient_sup
 from .planning.maneuver import to_derivatives
 from .planning.planner import Planner, PlannerConfig
 from .planning.targets import desired_positions
@@ -23,8 +24,8 @@ from .seeds import stream
 if TYPE_CHECKING:
     from .world.loop import SwarmSim
 
-__all__ = ["with_order", "make_gains", "initial_states", "make_planner", "gamma_m", "leader_input_sup",
-           "start_positions", "make_sim"]
+__all__ = ["with_order", "make_gains", "cached_design_gains", "initial_states", "make_planner", "gamma_m",
+           "leader_input_sup", "start_positions", "make_sim"]
 
 
 def with_order(sc: Scenario, order: int | None) -> Scenario:
@@ -67,8 +68,8 @@ def make_gains(sc: Scenario) -> Gains:
     n_l sigma gamma_u stays in ``details["c2_bound"]``."""
     g = sc.gains
     try:
-        gains = design_gains(sc.agent, sc.formation.omega_ff, sc.formation.sigma_matrix, poles=g.poles,
-                             decay=g.decay, zeta=g.zeta, gamma_m=gamma_m(sc), c1=g.c1, c2=g.c2, law=sc.law)
+        gains = cached_design_gains(sc.agent, sc.formation.omega_ff, sc.formation.sigma_matrix, poles=g.poles,
+                                    decay=g.decay, zeta=g.zeta, gamma_m=gamma_m(sc), c1=g.c1, c2=g.c2, law=sc.law)
     except GainError as exc:  # a scenario's gains: FILE: key: reason like every scenario error
         raise ScenarioError(f"{sc.path}: {exc.key}: {exc}") from None
     if g.c2 is not None:
@@ -78,6 +79,55 @@ def make_gains(sc: Scenario) -> Gains:
     c2 = c2_measured(n_l, sig, sup["u_l_sup"])
     return replace(gains, c2=c2, details={**gains.details, "c2_method": "auto", "c2_margin": C2_MARGIN,
                                           "n_l": n_l, **sup})
+
+
+_GAIN_ARRAYS = ("beta", "L", "K", "H", "P")
+
+
+def _gains_key(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, options: dict) -> str:
+    """Everything :func:`design_gains` depends on: its inputs, the code that solves (dynamics.py's
+    bytes), the solver and the numerics' versions."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from . import __version__
+    from .planning import dynamics
+
+    def ver(dist: str) -> str:
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            return "absent"
+    return content_key("gains", {
+        "m": agent.m, "C": np.asarray(agent.C, dtype=float), "omega_ff": np.asarray(omega_ff, dtype=float),
+        "sigma": np.asarray(sigma, dtype=float), "options": options, "swarm": __version__,
+        "code": Path(dynamics.__file__).read_bytes(),
+        "versions": [ver(d) for d in ("numpy", "scipy", "cvxpy", "clarabel")]})
+
+
+def cached_design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, **options) -> Gains:
+    """:func:`design_gains` through the content-addressed cache (:mod:`swarm.cache`).
+
+    A hit gives the stored float64 arrays and numbers, bit for bit what solving again gives,
+    without importing cvxpy; a miss solves, then stores beta, L, K, H, P, c1, c2, gamma_u, the
+    LMI margins and the details. ``options``: design_gains' keywords (poles, decay, zeta, ...)."""
+    opts = {k: (None if v is None else np.asarray(v, dtype=float) if k == "poles" else v) for k, v in options.items()}
+    key = _gains_key(agent, omega_ff, sigma, opts)
+    hit = load_entry("gains", key)
+    if hit is not None:
+        arrays, meta = hit
+        m3, q = 3 * agent.m, agent.C.shape[0]
+        shapes = {"beta": (agent.m,), "L": (m3, q), "K": (3, m3), "H": (m3, m3), "P": (m3, m3)}
+        if (set(arrays) == set(_GAIN_ARRAYS) and all(arrays[k].shape == shapes[k] and arrays[k].dtype == np.float64
+                                                      and np.isfinite(arrays[k]).all() for k in shapes)
+                and {"c1", "c2", "gamma_u", "margins", "details"} <= set(meta)
+                and all(v < 0 for v in meta["margins"].values())):
+            return Gains(**{k: arrays[k] for k in _GAIN_ARRAYS}, c1=meta["c1"], c2=meta["c2"],
+                         gamma_u=meta["gamma_u"], margins=meta["margins"], details=meta["details"])
+    gains = design_gains(agent, omega_ff, sigma, **options)
+    store_entry("gains", key, {k: getattr(gains, k) for k in _GAIN_ARRAYS},
+                {"c1": gains.c1, "c2": gains.c2, "gamma_u": gains.gamma_u, "margins": gains.margins,
+                 "details": gains.details})
+    return gains
 
 
 def initial_states(sc: Scenario, rng: np.random.Generator) -> np.ndarray:
@@ -114,7 +164,7 @@ def start_positions(sc: Scenario) -> np.ndarray:
     return pos
 
 
-def make_sim(sc: Scenario, visual: bool = True, gains: Gains | None = None) -> "SwarmSim":
+def make_sim(sc: Scenario, visual: bool = True, gains: Gains | None = None) -> SwarmSim:
     """The physics loop of ``sc``: its drone model, its planner (seeded ``default_rng(sc.seed)``),
     its scene with the drones at :func:`start_positions`, and the wind's stream. ``visual=False``
     leaves out what only shows (``build_scene``), for runs nobody renders."""

@@ -1,0 +1,190 @@
+"""What a run costs before it flies: the modules it imports, the gains' cache, the kernels it compiles."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import swarm
+from swarm import build, cache
+from swarm.planning.dynamics import design_gains
+
+HEAVY = ("cvxpy", "dask", "distributed", "matplotlib", "imageio")
+ARRAYS = ("beta", "L", "K", "H", "P")
+
+
+def _python(code: str, env: dict, cwd: Path) -> str:
+    r = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], env=env, cwd=cwd, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r.stdout
+
+
+@pytest.fixture
+def cache_env(tmp_path, monkeypatch) -> dict:
+    """An empty gains cache of this test's own (numba's stays the user's: compiling is not tested here)."""
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "cache"))
+    return {**os.environ, cache.CACHE_ENV: str(tmp_path / "cache")}
+
+
+def _same_gains(a, b) -> None:
+    for k in ARRAYS:
+        x, y = getattr(a, k), getattr(b, k)
+        assert x.dtype == y.dtype == np.float64 and x.tobytes() == y.tobytes(), k
+    assert (a.c1, a.c2, a.gamma_u) == (b.c1, b.c2, b.gamma_u)
+    assert a.margins == b.margins and a.details == b.details
+
+
+def _entries(env: dict) -> list[Path]:
+    return sorted((Path(env[cache.CACHE_ENV]) / "gains").glob("*.npz"))
+
+
+def test_import_swarm_and_a_run_load_no_heavy_library(cache_env, tmp_path):
+    """`import swarm` loads nothing heavy; `swarm run` (physics and planner-only) with its gains in the
+    cache loads neither cvxpy, Dask, matplotlib nor imageio; a cache miss is the only thing that
+    brings cvxpy in."""
+    out = _python(f"""
+        import json, sys
+        import swarm
+        after_import = sorted(m for m in {HEAVY!r} if m in sys.modules)
+        from swarm.cli import main
+        first = main(["run", "--planner-only", "--quiet", "--out", "plan"])  # the gains' cache is empty
+        after_miss = "cvxpy" in sys.modules
+        print(json.dumps([after_import, first, after_miss]))
+    """, cache_env, tmp_path)
+    after_import, first, after_miss = json.loads(out.splitlines()[-1])
+    assert after_import == [] and first == 0 and after_miss
+    for args in (["run", "--quiet", "--out", "fly"], ["run", "--planner-only", "--quiet", "--out", "plan"]):
+        out = _python(f"""
+            import json, sys
+            from swarm.cli import main
+            rc = main({args!r})
+            print(json.dumps([rc, sorted(m for m in {HEAVY!r} if m in sys.modules)]))
+        """, cache_env, tmp_path)
+        assert json.loads(out.splitlines()[-1]) == [0, []], args
+
+
+def test_cached_gains_are_the_solved_gains_bit_for_bit(cache_env):
+    """Solving, a cold cache (solve and store) and a warm one (read) give the same arrays, numbers,
+    LMI margins and details; the warm read writes nothing new."""
+    sc = swarm.load_scenario("paper")
+    args = (sc.agent, sc.formation.omega_ff, sc.formation.sigma_matrix)
+    opts = dict(poles=sc.gains.poles, decay=sc.gains.decay, zeta=sc.gains.zeta, gamma_m=build.gamma_m(sc),
+                c1=sc.gains.c1, c2=sc.gains.c2, law=sc.law)
+    solved = design_gains(*args, **opts)
+    cold = build.cached_design_gains(*args, **opts)
+    (entry,) = _entries(cache_env)
+    stamp = entry.stat().st_mtime_ns
+    warm = build.cached_design_gains(*args, **opts)
+    _same_gains(solved, cold)
+    _same_gains(solved, warm)
+    assert entry.stat().st_mtime_ns == stamp and _entries(cache_env) == [entry]
+    assert set(warm.margins) == set(solved.margins) and all(v < 0 for v in warm.margins.values())
+
+
+def test_each_input_of_the_lmi_has_its_own_entry(cache_env):
+    """Another decay rate, order or law is another key: never the paper's stored solution."""
+    sc = swarm.load_scenario("paper")
+    base = build.make_gains(sc)
+    other = build.make_gains(swarm.load_scenario("paper", overrides={"gains.decay": 2.0}))
+    third = build.make_gains(build.with_order(sc, 3))
+    assert len(_entries(cache_env)) == 3
+    assert not np.array_equal(base.L, other.L) and third.L.shape != base.L.shape
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbage", "empty", "foreign", "wrong shape"])
+def test_a_damaged_or_foreign_entry_is_solved_again_and_rewritten(cache_env, damage):
+    """A truncated, corrupt, empty or foreign file under the entry's name is not trusted: the gains
+    are solved again (the same as solving), and the entry is rewritten whole."""
+    sc = swarm.load_scenario("paper")
+    good = build.make_gains(sc)
+    (entry,) = _entries(cache_env)
+    data = entry.read_bytes()
+    if damage == "truncated":
+        entry.write_bytes(data[: len(data) // 2])
+    elif damage == "garbage":
+        entry.write_bytes(b"\x00not a zip" * 50)
+    elif damage == "empty":
+        entry.write_bytes(b"")
+    elif damage == "foreign":  # a whole entry, but another key's (a copied or renamed file)
+        with np.load(entry) as z:
+            arrays = {k: z[k] for k in z.files if not k.startswith("__")}
+            meta = json.loads(str(z["__meta__"]))
+        cache.store_entry("gains", "0" * 64, {k: v + 1.0 for k, v in arrays.items()}, meta)
+        os.replace(entry.parent / f"{'0' * 64}.npz", entry)
+    else:  # this key, but an L of the wrong shape
+        with np.load(entry) as z:
+            arrays = {k: z[k] for k in z.files if not k.startswith("__")}
+            meta = json.loads(str(z["__meta__"]))
+        arrays["L"] = arrays["L"][:-1]
+        cache.store_entry("gains", entry.stem, arrays, meta)
+    again = build.make_gains(sc)
+    _same_gains(good, again)
+    hit = cache.load_entry("gains", entry.stem)
+    assert hit is not None and hit[0]["L"].tobytes() == good.L.tobytes()
+
+
+def test_an_unwritable_cache_folder_still_gives_the_gains(tmp_path, monkeypatch):
+    """A cache folder that cannot be made (a file is in its way) is no error: the gains are solved."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv(cache.CACHE_ENV, str(blocker / "cache"))
+    sc = swarm.load_scenario("paper")
+    gains = build.make_gains(sc)
+    assert gains.L.shape == (12, 3) and all(v < 0 for v in gains.margins.values())
+
+
+def test_two_processes_writing_one_entry_at_once_leave_it_whole(cache_env, tmp_path):
+    """Two processes that solve and store the same gains at the same moment (sweep workers) leave one
+    whole entry, equal to solving; neither fails."""
+    code = """
+        import sys, time
+        from swarm import build, cache, scenario
+        sc = scenario.load("paper")
+        while time.time() < float(sys.argv[1]):  # start together
+            pass
+        g = build.make_gains(sc)
+        for _ in range(30):  # and keep overwriting the entry while the other reads it
+            key = next((cache.cache_dir() / "gains").glob("*.npz")).stem
+            assert cache.load_entry("gains", key) is not None
+            cache.store_entry("gains", key, {k: getattr(g, k) for k in ("beta", "L", "K", "H", "P")},
+                              {"c1": g.c1, "c2": g.c2, "gamma_u": g.gamma_u, "margins": g.margins,
+                               "details": g.details})
+        print(g.L.tobytes().hex())
+    """
+    import time
+    start = str(time.time() + 8.0)
+    procs = [subprocess.Popen([sys.executable, "-c", textwrap.dedent(code), start], env=cache_env, cwd=tmp_path,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [e[-2000:] for _, e in outs]
+    solved = build.make_gains(swarm.load_scenario("paper"))
+    assert {o.strip() for o, _ in outs} == {solved.L.tobytes().hex()}
+    assert len(_entries(cache_env)) == 1 and not list((Path(cache_env[cache.CACHE_ENV]) / "gains").glob(".*"))
+
+
+@pytest.mark.slow
+def test_a_flight_compiles_each_kernel_once(tmp_path):
+    """A paper flight (the fused planner) and a swarm70 flight (the sparse implicit planner) in one
+    process specialise every kernel they use once: no second compile of the same code for
+    another layout, integer literal or dtype."""
+    out = _python("""
+        import json, swarm
+        from dataclasses import replace
+        from swarm.compiled import KERNELS
+        swarm.fly(swarm.load_scenario("paper"))
+        sc = swarm.load_scenario("swarm70")
+        swarm.fly(replace(sc, duration=0.5))
+        print(json.dumps({f"{k.py_func.__module__}.{k.__name__}": len(k.signatures) for k in KERNELS}))
+    """, dict(os.environ), tmp_path)
+    counts = json.loads(out.splitlines()[-1])
+    used = {k: v for k, v in counts.items() if v}
+    assert all(v == 1 for v in used.values()), used
+    for name in ("swarm.planning.laws.rhs_into", "swarm.planning.laws.implicit_step_into",
+                 "swarm.planning.fused._implicit_step", "swarm.world.tracker.track_from_data"):
+        assert used.get(name) == 1, name

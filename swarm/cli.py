@@ -164,7 +164,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="worker processes, 1 to 256 (default: the cores)")
     sw.add_argument("--scheduler", default=None, metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
     sw.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value in every run (repeatable)")
-    sw.add_argument("--timeout", type=_POSITIVE, default=600.0, help="s of wall time one run may take")
+    sw.add_argument("--timeout", type=_checked(rules.TIMEOUT), default=600.0, help="s of wall time one run may take")
     sw.add_argument("--quiet", action="store_true", help="no progress line or table")
 
     b = sub.add_parser("bench", help="benchmarks (planner, physics, run, render, design, sweep)")
@@ -296,7 +296,7 @@ def _design(args) -> int:
         if out.suffix != ".toml":
             raise UsageError(f"{out}: give a .toml file name (scenario files are found by that suffix)")
         source = scenario.resolve(args.scenario)
-        if out.exists() and out.resolve() == Path(source).resolve():
+        if out.exists() and os.path.samefile(out, source):  # the same file by any name or link
             raise UsageError(f"-o {out}: is the design file itself; write the designed scenario to another file")
     sc = design(scenario.load(args.scenario, dict(scenario.parse_override(o) for o in args.set or ())))
     text = designed_toml(sc)

@@ -307,6 +307,8 @@ def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[t
     checked before any run flies; nothing is written before that.
     """
     base = rules.overrides(overrides)
+    if "seed" in base:
+        raise UsageError("overrides seed: a sweep flies its own seeds; give them as seeds (--seeds), not --set seed")
     keys, cells = grid_cells(vary)
     seed_list = rules.seed_list(seeds)
     if len(cells) * len(seed_list) > rules.MAX_RUNS:

@@ -103,6 +103,7 @@ def test_numpy_numbers_are_numbers(sc, no_flight):
     ({"progress": None}, TypeError, "progress"),
     ({"figure": "no"}, TypeError, "figure"),
     ({"overrides": [("noise", 0.0)]}, TypeError, "overrides"),
+    ({"overrides": {"seed": 3}}, UsageError, "overrides seed"),
     ({"out": 5}, TypeError, "out"),
     ({"out": ""}, UsageError, "out"),
     ({"vary": {}}, UsageError, "vary"),

@@ -191,6 +191,13 @@ def test_an_out_folder_holding_the_sweeps_names_the_wrong_way_is_refused(tmp_pat
         err = capsys.readouterr().err
         assert f"{out / name}: is a" in err and err.count("\n") == 1, err
         assert sorted(p.name for p in out.iterdir()) == [name]
+    from swarm.sweeps import _run_key
+    out = tmp_path / "folder_run"
+    sc = swarm.load_scenario("paper")
+    (out / "runs" / f"{_run_key(str(sc.path), {}, {'noise': 0.0}, 0)}.json").mkdir(parents=True)
+    assert main(["sweep", "paper", "--vary", "noise=0.0", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "is a folder, where the sweep writes a run" in err and err.count("\n") == 1, err
 
 
 @pytest.mark.slow
@@ -221,6 +228,6 @@ def test_a_resume_over_damaged_run_files_flies_them_again_and_every_run_counts_o
         assert cell["successes"] == sum(r["success"] for r in mine)
     assert json.loads(table[2]["disturbance.wind.velocity"]) == [0, 0, 0]
     assert again.figure.is_file() and again.figure.stat().st_size > 1000
-    for row in (again.rows[0], again.rows[5]):  # a re-flown row, and one flown after the worker kept its parts
+    for row in (again.rows[0], again.rows[3], again.rows[7]):  # re-flown; flown after the worker kept its parts
         sc = swarm.load_scenario("paper", overrides={**ONE_SECOND, **{k: row[k] for k in VECTOR}})
         _same_metrics(row, swarm.fly(sc, seed=row["seed"]).metrics)

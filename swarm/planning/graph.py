@@ -8,7 +8,9 @@ Pure numerics (numpy/scipy). Given a nominal formation r (n, d), d = 2 or 3, and
 Neighbours: the agents joined to i by an edge of the Delaunay triangulation of r (``"delaunay"``,
 about 14 a follower in 3-D), or its k nearest agents (``"knn"``, cKDTree); where they leave r_i
 outside their affine hull (a corner of the cloud with only d Delaunay neighbours), the nearest
-other agents join them until it is inside.
+other agents join them until it is inside. Neighbours whose weight comes out zero (a follower on
+a grid line needs only its two neighbours on the line) are dropped: they would be edges that carry
+nothing.
 
 Weights, per follower, over the affine space ``{w : E_i w = 0, 1^T w = 1}`` (E_i = [e_ij ...],
 d x k): the least-norm point ``w_mn`` (lstsq); where it has negative entries and r_i lies in the
@@ -46,6 +48,7 @@ __all__ = ["FormationGraph", "formation_graph", "MAX_CONDITION", "METHODS"]
 MAX_CONDITION = 1e10   # kappa_1(Omega_ff) above which a formation is refused as not localizable
 METHODS = ("delaunay", "knn")
 _TOL = 1e-9            # relative to the cloud's extent
+_ZERO = 1e-12         # weights this small against a follower's largest are dropped with their edge
 _DENSE_UP_TO = 200     # followers: kappa_1 computed exactly (dense) up to here, estimated above
 
 
@@ -188,7 +191,9 @@ def _spanning(r: np.ndarray, tree: cKDTree, i: int, nb: np.ndarray, scale: float
     extra = [int(j) for j in np.atleast_1d(near) if j != i and j not in set(nb.tolist())]
     while True:
         try:
-            return nb, _weights(r, i, nb, scale)
+            w = _weights(r, i, nb, scale)
+            keep = np.abs(w) > _ZERO * np.abs(w).max()  # a zero weight is no edge: drop that neighbour
+            return nb[keep], w[keep] / w[keep].sum()
         except FormationError:
             if not extra:
                 raise

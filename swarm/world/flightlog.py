@@ -11,14 +11,14 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.distance import pdist
+from scipy.spatial import cKDTree
 
 from .passages import clearance_in_opening
 
 if TYPE_CHECKING:
     from .loop import SwarmSim
 
-__all__ = ["FlightLog"]
+__all__ = ["FlightLog", "nearest_distance"]
 
 
 class FlightLog:
@@ -54,8 +54,8 @@ class FlightLog:
             self.cnt += n
             self.err_max = max(self.err_max, float(e.max()))
             np.maximum(self.err_drone, e, out=self.err_drone)
-        if n > 1:  # pdist: every pair once, compiled (the (n, n, 3) difference cost 0.1 ms at 70 drones)
-            self.min_inter = min(self.min_inter, float(pdist(pos).min()))
+        if n > 1:  # each drone's nearest other drone from a KD-tree: O(N log N), never all pairs
+            self.min_inter = min(self.min_inter, nearest_distance(pos))
         if len(self.walls):
             near = np.abs(x[None, :] - self._wall_x) < self._reach  # (W, N): drones within a wall's reach
             if near.any():
@@ -82,4 +82,18 @@ class FlightLog:
             self.extra["ctrl_delivered"].append(dist.motors.out.copy())
 
     def arrays(self) -> dict:
-        return {k: np.array(v) for k, v in {**self.rows, **self.extra}.items()}
+        """The logged arrays, each stacked once; the rows are released as they go, so the log is
+        held twice only one key at a time."""
+        out = {}
+        for rows in (self.rows, self.extra):
+            for k in list(rows):
+                out[k] = np.array(rows[k])
+                rows[k] = []
+        return out
+
+
+def nearest_distance(pos: np.ndarray) -> float:
+    """The least distance (m) between two of the points ``pos`` (N, 3), N >= 2: each point's
+    nearest other point from a KD-tree (``cKDTree.query`` with k = 2), O(N log N)."""
+    d, _ = cKDTree(pos).query(pos, k=2)
+    return float(d[:, 1].min())

@@ -15,6 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import copy
+import xml.etree.ElementTree as ET
+
 import mujoco
 import numpy as np
 from numba import njit
@@ -23,9 +26,11 @@ from .corridor import Corridor, Wall
 from .drone import load_drone
 from .walls import opening_polygon, wall_pieces
 
-__all__ = ["Scene", "build_scene", "drone_prefix", "opening_polygon", "WRENCH_ABOVE"]
+__all__ = ["Scene", "build_scene", "drone_prefix", "opening_polygon", "WRENCH_ABOVE", "REPLICATE_ABOVE"]
 
 WRENCH_ABOVE = 32  # drones: above this, rotor thrusts are applied as body wrenches (see Scene)
+# drones: above this the drones are replicated in MJCF and get one collision box each (_attach_replicas)
+REPLICATE_ABOVE = 100
 # m, the floor plane's render grid (its third size): the lights are directional, so a coarse grid
 # looks the same as a fine one, and a 0.1 m grid cost software GL half of each frame
 FLOOR_GRID = 2.0
@@ -183,9 +188,13 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
     if thrust_mode == "wrench":
         for act in list(child.actuators):
             child.delete(act)
-    for i, p in enumerate(positions):
-        frame = wb.add_frame(pos=p.tolist())
-        spec.attach(child, frame=frame, prefix=drone_prefix(i))
+    if len(positions) > REPLICATE_ABOVE:
+        _one_collision_box(child)
+        _attach_replicas(spec, child, positions)
+    else:
+        for i, p in enumerate(positions):
+            frame = wb.add_frame(pos=p.tolist())
+            spec.attach(child, frame=frame, prefix=drone_prefix(i))
     model = spec.compile()
     n = len(positions)
     free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
@@ -206,6 +215,81 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
                  wall_of_geom=wall_of_geom, geom_drone=geom_drone,
                  centroid_mocap=int(model.body_mocapid[model.body("centroid").id]),
                  thrust_mode=thrust_mode, wrench=np.ascontiguousarray(drone.body_wrench, dtype=float), notes=notes)
+
+
+def _attach_replicas(spec: mujoco.MjSpec, child: mujoco.MjSpec, positions: np.ndarray) -> None:
+    """Attach N drones at ``positions`` (N, 3) in one ``attach``: the drone's body tree and sensors
+    are written once to MJCF, cloned N times (each element's name prefixed ``{i}/``, the frame at
+    the exact position), read back as one spec and attached with prefix ``d``, so every name is
+    what N attaches would give (``d{i}/...``; the drone's classes and assets once, as ``d0/...``).
+    ``MjSpec.attach`` costs time in proportion to the drones already attached: N attaches cost
+    O(N^2) (67 s for 1,000 drones), this costs O(N) (about 1 s). MJCF keeps 6 significant digits of
+    the drone file's own numbers (the test compares the compiled drones with the attach path's)."""
+    one = mujoco.MjSpec()
+    one.copy_during_attach = True
+    for f in (a for a in dir(spec.option) if not a.startswith("_")):  # no attach conflict below
+        setattr(one.option, f, getattr(spec.option, f))
+    one.attach(child, frame=one.worldbody.add_frame(), prefix="0/")
+    root = ET.fromstring(one.to_xml())
+    wb = root.find("worldbody")
+    body = wb.find("body")
+    wb.remove(body)
+    refs = [s for s in root.find("sensor") or ()]  # site/objname references to the drone's elements
+    for s in refs:
+        root.find("sensor").remove(s)
+    for i, p in enumerate(np.asarray(positions, dtype=float)):
+        frame = ET.SubElement(wb, "frame", pos=" ".join(repr(float(v)) for v in p))
+        frame.append(_renamed(copy.deepcopy(body), i))
+        for s in refs:
+            root.find("sensor").append(_renamed(copy.deepcopy(s), i))
+    drones = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
+    spec.attach(drones, frame=spec.worldbody.add_frame(), prefix="d")
+
+
+_NAME_REFS = ("name", "site", "objname", "refname", "body", "joint", "geom", "target")
+
+
+def _renamed(el: ET.Element, i: int) -> ET.Element:
+    """``el`` and its subtree with every ``0/`` name and name reference made ``{i}/``."""
+    for e in el.iter():
+        for key in _NAME_REFS:
+            v = e.attrib.get(key)
+            if v is not None and v.startswith("0/"):
+                e.attrib[key] = f"{i}/{v[2:]}"
+    return el
+
+
+def _one_collision_box(child: mujoco.MjSpec) -> None:
+    """Replace a one-body drone's massless collision geoms by one box, their bounding box in the
+    body frame, with the first one's contact parameters: one primitive per drone for MuJoCo's
+    broad phase (box-box narrow phase against other drones and the walls). Left as it is where
+    the drone has child bodies or a collision geom carries mass."""
+    m = child.compile()
+    cols = [g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]]
+    free = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0]
+    if len(cols) < 2 or m.nbody != 2 or any(m.geom_bodyid[g] != free[0] for g in cols):
+        return
+    corners = []
+    for g in cols:
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+        c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+        box = c + h * np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        corners.append(m.geom_pos[g] + box @ rot.reshape(3, 3).T)
+    pts = np.vstack(corners)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    specs = [g for g in child.geoms if g.contype or g.conaffinity]
+    if any(g.density != 0 or (np.isfinite(g.mass) and g.mass != 0) for g in specs):  # mass: nan when unset
+        return
+    keep = specs[0]
+    keep.type = mujoco.mjtGeom.mjGEOM_BOX
+    keep.size = ((hi - lo) / 2).tolist()
+    keep.pos = ((hi + lo) / 2).tolist()
+    keep.quat = [1.0, 0.0, 0.0, 0.0]
+    keep.contype = int(np.bitwise_or.reduce([int(g.contype) for g in specs]))
+    keep.conaffinity = int(np.bitwise_or.reduce([int(g.conaffinity) for g in specs]))
+    for g in specs[1:]:
+        child.delete(g)
 
 
 def _without_visuals(child: mujoco.MjSpec) -> None:

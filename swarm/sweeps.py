@@ -230,18 +230,22 @@ def _is_row(row: object) -> bool:
             and (row["error"] != "" or isinstance(row.get("success"), bool)))
 
 
-def _read_row(path: Path) -> dict | None:
-    """The row in ``path``, or None when there is none to trust (missing, empty, cut short, not a row)."""
+def _read_row(path: Path, key: str) -> dict | None:
+    """The row of run ``key`` in ``path``, or None when there is none to trust (missing, empty, cut
+    short, not a row, another run's row)."""
     try:
         row = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, ValueError, RecursionError):
         return None
-    return row if _is_row(row) else None
+    return row if _is_row(row) and row.get("key", key) == key else None
 
 
 def _check_out(out: object) -> Path:
     """The sweep's folder, refused before anything flies when it, ``runs`` or an output file is in the way."""
     folder = output_dir(rules.path_arg(out, "out"), create=False)
+    near = next((p for p in (folder, *folder.parents) if p.exists()), None)
+    if near is not None and not os.access(near, os.W_OK | os.X_OK):
+        raise UsageError(f"{folder}: {near} cannot be written to; give another --out")
     runs = folder / "runs"
     if runs.exists() and not runs.is_dir():
         raise UsageError(f"{runs}: is a file, where the sweep keeps its runs; give another --out or move it")
@@ -321,6 +325,8 @@ def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[t
     progress, figure = rules.flag(progress, "progress"), rules.flag(figure, "figure")
     folder = _check_out(out)
     address = None if scheduler is None else _reachable(scheduler)
+    if isinstance(scenario, _scenario.Scenario):
+        raise TypeError("scenario: give a built-in name or a .toml path (a loaded Scenario's changes go in overrides=)")
     sc = _scenario.load(rules.path_arg(scenario, "scenario"), base)
     flown = _validate(sc, cells)
     runs = [(ci, cell, seed, _run_key(str(sc.path), base, cell, seed)) for ci, cell in enumerate(cells)
@@ -332,7 +338,7 @@ def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[t
         path = folder / "runs" / f"{key}.json"
         if path.is_dir():
             raise UsageError(f"{path}: is a folder, where the sweep writes a run; move it")
-        row = _read_row(path)
+        row = _read_row(path, key)
         if row is not None:
             found[key] = row
     todo = [r for r in runs if r[3] not in found]
@@ -395,7 +401,7 @@ def _fly_all(sc, flown: list[dict], todo: list, folder: Path, workers: int | Non
                 row = fut.result()
             except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the run killed its workers
                 row = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}", "run_wall_s": None}
-            write_json(folder / "runs" / f"{key}.json", row)
+            write_json(folder / "runs" / f"{key}.json", {**row, "key": key})
             rows[key] = row
             bar.tick()
     finally:

@@ -146,7 +146,7 @@ def test_render_with_a_bad_drone_names_the_drone(tmp_path, capsys):
 # ----------------------------------------------------------------------------- nonsense that used to run
 @pytest.mark.parametrize("overrides, key", [
     ({"world.altitude": -1.0}, r"below the floor"),
-    ({"world.length_scale": 50.0}, r"(below the floor|past the corridor's end|beyond the .* side wall|above the ceiling)"),
+    ({"world.length_scale": 10.0}, r"(below the floor|past the corridor's end|beyond the .* side wall|above the ceiling)"),
     ({"maneuver.keyframe[1].shape": [[0, 0, -2]] * 4}, r"maneuver\.keyframe\[\d\]: agents \d and \d meet"),
     ({"maneuver.keyframe[0].t": -2.0}, r"maneuver\.keyframe\[0\]\.t: the first keyframe .* must not come after"),
     ({"maneuver.keyframe[0].t": -400.0}, r"corridor"),
@@ -405,6 +405,11 @@ def test_mutated_paper_loads_or_is_refused_on_one_line(tmp_path_factory, text):
     ("t_start=1e300", "t_start", r"within \[-1e\+06, 1e\+06\]"),
     ("maneuver.smoothness=100", "maneuver.smoothness", r"between order 4 and 12"),
     ("noise=1e300", "noise", r"at most 10000 m"),
+    ("gains.c1=1e300", "gains.c1", r"at most 1e\+06"),
+    ("gains.decay=1e9", "gains.decay", r"at most 1e\+06 1/s"),
+    ("maneuver.keyframe[1].velocity=[1e9,0,0]", "maneuver.keyframe[1].velocity", r"1e\+09 m/s in the world"),
+    ("world.altitude=1e300", "world.altitude", r"within \[-10000, 10000\] m"),
+    ("maneuver.start_translation=[1e300,0,0]", "maneuver.start_translation", r"entries must be within"),
 ])
 def test_values_past_their_physical_bound_are_refused_naming_the_key(capsys, setting, key, reason):
     err = _refused(capsys, "run", "paper", "--set", setting, match=re.escape(key) + ": (must be )?" + reason)

@@ -202,8 +202,8 @@ def test_an_out_folder_holding_the_sweeps_names_the_wrong_way_is_refused(tmp_pat
 
 @pytest.mark.slow
 def test_a_resume_over_damaged_run_files_flies_them_again_and_every_run_counts_once(tmp_path):
-    """A vector-valued grid of 4 cells x 2 seeds; four run files then damaged (empty, cut short,
-    ``[]``, a table of other keys): the resume flies exactly those four. Rows, results.csv and
+    """A vector-valued grid of 4 cells x 2 seeds; five run files then damaged (empty, cut short,
+    ``[]``, a table of other keys, another run's row): the resume flies exactly those five. Rows, results.csv and
     summary.json agree run for run, the rows equal single flights, and the figure is drawn."""
     out = tmp_path / "s"
     first = swarm.sweep("paper", VECTOR, seeds=2, out=out, workers=1, overrides=ONE_SECOND, progress=False)
@@ -211,8 +211,11 @@ def test_a_resume_over_damaged_run_files_flies_them_again_and_every_run_counts_o
     damaged = [r["key"] for r in first.rows[::2]]
     for key, text in zip(damaged, ("", '{"error": "", "succ', "[]", '{"foo": 1}')):
         (out / "runs" / f"{key}.json").write_text(text)
+    other = out / "runs" / f"{first.rows[3]['key']}.json"
+    (out / "runs" / f"{first.rows[1]['key']}.json").write_text(other.read_text())
+    damaged.append(first.rows[1]["key"])
     again = swarm.sweep("paper", VECTOR, seeds=2, out=out, workers=1, overrides=ONE_SECOND, progress=False)
-    assert (again.ran, again.skipped, len(again.rows)) == (4, 4, 8) and not again.errors
+    assert (again.ran, again.skipped, len(again.rows)) == (5, 3, 8) and not again.errors
     assert [r["key"] for r in again.rows] == [r["key"] for r in first.rows]
     for key in damaged:
         assert json.loads((out / "runs" / f"{key}.json").read_text())["error"] == ""
@@ -228,6 +231,6 @@ def test_a_resume_over_damaged_run_files_flies_them_again_and_every_run_counts_o
         assert cell["successes"] == sum(r["success"] for r in mine)
     assert json.loads(table[2]["disturbance.wind.velocity"]) == [0, 0, 0]
     assert again.figure.is_file() and again.figure.stat().st_size > 1000
-    for row in (again.rows[0], again.rows[3], again.rows[7]):  # re-flown; flown after the worker kept its parts
+    for row in (again.rows[0], again.rows[1], again.rows[7]):  # re-flown; flown after the worker kept its parts
         sc = swarm.load_scenario("paper", overrides={**ONE_SECOND, **{k: row[k] for k in VECTOR}})
         _same_metrics(row, swarm.fly(sc, seed=row["seed"]).metrics)

@@ -14,7 +14,8 @@ import numpy as np
 
 __all__ = ["Check", "positive", "at_least", "within", "between", "one_of", "up_to", "each_within", "norm_at_most",
            "MAX_DURATION", "MAX_STEPS", "MAX_AGENTS", "MAX_TABLES", "MAX_SMOOTHNESS", "MAX_WIND", "MAX_GUST",
-           "MAX_DRAG", "MAX_MOTOR_TAU", "MAX_COMM_DELAY", "MAX_DELAY_STEPS", "MAX_SPEED", "MAX_LENGTH"]
+           "MAX_DRAG", "MAX_MOTOR_TAU", "MAX_COMM_DELAY", "MAX_DELAY_STEPS", "MAX_SPEED", "MAX_LENGTH",
+           "MAX_GAIN"]
 
 # The physical and size bounds of a scenario: what a file may set, each stated once.
 MAX_DURATION = 3600.0     # s, a run (and a designed maneuver) lasts at most an hour
@@ -30,6 +31,7 @@ MAX_COMM_DELAY = 1.0      # s, transport delay of a packet
 MAX_DELAY_STEPS = 1000    # planner steps a packet may be delayed
 MAX_SPEED = 100.0         # m/s, a designed cruise speed or a reference's limit
 MAX_LENGTH = 1.0e4        # m, lengths, heights and distances in the world
+MAX_GAIN = 1.0e6          # c1, c2, the decay rate, zeta, the poles' magnitude, a boundary layer
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,10 @@ import os
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
+
 from . import motion, tables
-from .checks import MAX_STEPS, Check
+from .checks import MAX_SPEED, MAX_STEPS, Check
 from .model import Scenario
 from .overrides import apply_override
 from .paths import read_toml, resolve
@@ -60,6 +62,7 @@ def read(root: Reader, path: Path) -> Scenario:
         fm.n, law, rates, world["altitude"])
     root.finish()
     _within_bounds(root, head, world, rates, disturbance)
+    _speeds_within_bounds(root, schedule, world["length_scale"])
     motion.maneuver_covers_the_run(root, schedule, head["t_start"], head["duration"])
     motion.no_collocated_agents(root, fm, schedule, head["t_start"], head["duration"])
     return Scenario(**head, formation=fm, agent=agent, law=law, gains=gains, schedule=schedule,
@@ -80,3 +83,13 @@ def _within_bounds(root: Reader, head: dict, world: dict, rates, disturbance) ->
         dr.require(f"motor_fault[{i}].t", f.t, Check("within the flight", lambda v: t0 <= v <= t1,
                                                    f"must be within the flight, {t0:g} .. {t1:g} s "
                                                    "(t_start - takeoff_time .. t_start + duration)"))
+
+
+def _speeds_within_bounds(root: Reader, schedule, length_scale: float) -> None:
+    """Every keyframe's velocity, in the world (length_scale times paper units/s), at most ``MAX_SPEED``."""
+    for i, k in enumerate(schedule.keyframes):
+        speed = length_scale * float(np.linalg.norm(k.velocity))
+        if speed > MAX_SPEED:
+            raise root.err(f"maneuver.keyframe[{i}].velocity",
+                           f"{speed:.4g} m/s in the world (world.length_scale {length_scale:g} m per unit): at most "
+                           f"{MAX_SPEED:g} m/s")

@@ -17,13 +17,16 @@ __all__ = ["maneuver", "maneuver_covers_the_run", "no_collocated_agents"]
 
 _AUTO = Check('"auto"', lambda v: v == "auto",
               lambda v: f'must be "auto" (or leave it out and give [[maneuver.keyframe]] tables), got {v!r}')
+_COORDS = Check(f"[-{MAX_LENGTH:g}, {MAX_LENGTH:g}] each", lambda a: bool(np.abs(a).max(initial=0) <= MAX_LENGTH),
+                f"entries must be within [-{MAX_LENGTH:g}, {MAX_LENGTH:g}] (paper units)")
 _AXIS = Check("axis nonzero", lambda a: bool(np.linalg.norm(a[:3]) >= 1e-12), "axis must be nonzero")
 
 
 def maneuver(mv: Reader, fm: FollowerMatrix, nominal: np.ndarray, m: int,
              t_start: float) -> tuple[Schedule, ManeuverDesign | None]:
     """The keyframed schedule, or (design = "auto") a placeholder at rest and what the design needs."""
-    b0 = mv.array("start_translation", (3,), np.zeros(3), doc="paper units, b(t) at the first keyframe")
+    b0 = mv.array("start_translation", (3,), np.zeros(3), check=_COORDS,
+                  doc="paper units, b(t) at the first keyframe")
     # default: p* is C^m for the agents and C^3 for the drones (a continuous jerk feed-forward)
     smooth = mv.get("smoothness", int, max(m, 3), default_text="max(order, 3)",
                     check=Check(f">= dynamics.order, <= {MAX_SMOOTHNESS}", lambda v: m <= v <= MAX_SMOOTHNESS,
@@ -76,8 +79,10 @@ def _keyframe(kr: Reader, prev: Keyframe | None, nominal_shape: np.ndarray) -> K
     """One keyframe; omitted values carry over from ``prev`` (or the nominal, at rest)."""
     carried = "the previous keyframe's"
     t = kr.get("t", float, doc="s, paper time of the keyframe",
-               check=Check("after the previous keyframe's t", lambda v: prev is None or v > prev.t,
-                           lambda v: f"times out of order ({v} after {prev.t if prev else v})"))
+               check=Check("after the previous keyframe's t, within [-1e+06, 1e+06]",
+                           lambda v: (prev is None or v > prev.t) and abs(v) <= 1e6,
+                           lambda v: "must be within [-1e+06, 1e+06] s" if abs(v) > 1e6
+                           else f"times out of order ({v} after {prev.t if prev else v})"))
     scale = kr.get("scale", float, prev.scale if prev else 1.0, check=up_to(MAX_LENGTH, strict_low=True),
                    default_text=f"{carried} (1 at the first)",
                    doc="the formation's scale a(t)")
@@ -104,7 +109,7 @@ def _keyframe(kr: Reader, prev: Keyframe | None, nominal_shape: np.ndarray) -> K
     elif raw is None:
         shape = prev.shape if prev else nominal_shape
     else:
-        shape = kr.parse_array("shape", nominal_shape.shape)
+        shape = kr.parse_array("shape", nominal_shape.shape, _COORDS)
     kr.finish()
     return Keyframe(t=t, scale=scale, rotation=rot, velocity=vel, shape=shape)
 

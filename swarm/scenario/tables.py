@@ -10,7 +10,18 @@ import numpy as np
 from ..planning.dynamics import Integrator
 from ..planning.formation import FollowerMatrix, FormationError, follower_matrix
 from ..planning.planner import LAWS, SWITCHINGS
-from .checks import MAX_AGENTS, MAX_DURATION, MAX_LENGTH, Check, at_least, between, one_of, positive, up_to, within
+from .checks import (
+    MAX_AGENTS,
+    MAX_DURATION,
+    MAX_GAIN,
+    MAX_LENGTH,
+    Check,
+    between,
+    one_of,
+    positive,
+    up_to,
+    within,
+)
 from .model import GainSpec, Rates, Success
 from .reader import Reader, all_numbers, describe
 
@@ -62,8 +73,10 @@ def _index_map(fr: Reader, tab: dict, key: str, numbers: bool) -> dict[int, list
 def formation(fr: Reader) -> tuple[FollowerMatrix, np.ndarray]:
     """``[formation]``: the nominal shape r, the leaders and the follower graph (eq. (pao))."""
     nominal = fr.array("nominal", (None, 3), doc="paper units, the nominal formation r: one row (x, y, z) per agent",
-                       check=Check(f"at most {MAX_AGENTS} agents", lambda a: len(a) <= MAX_AGENTS,
-                                   lambda a: f"{len(a)} agents: at most {MAX_AGENTS}"))
+                       check=Check(f"at most {MAX_AGENTS} agents, |r| <= {MAX_LENGTH:g}",
+                                   lambda a: len(a) <= MAX_AGENTS and bool(np.abs(a).max(initial=0) <= MAX_LENGTH),
+                                   lambda a: f"{len(a)} agents: at most {MAX_AGENTS}" if len(a) > MAX_AGENTS
+                                   else f"entries must be within [-{MAX_LENGTH:g}, {MAX_LENGTH:g}]"))
     leaders = fr.indices("leaders", doc="the leaders' agent indices; the other agents are followers")
     nb_raw = fr.get("neighbors", dict, type_text="table { follower index = list of agent indices }",
                     doc="each follower's neighbour set N_i (agents whose outputs it receives)")
@@ -84,6 +97,8 @@ def dynamics(dy: Reader) -> tuple[Integrator, str, float]:
     """``[dynamics]``: the agents' order m and output matrix C, the law and the initial error."""
     m = dy.get("order", int, check=between(1, 8), doc="order m of the agents' integrator chain, p^(m) = u")
     c = dy.array("C", (None, 3 * m), None, dims=("p", "3 order"), default_text="positions (C = [I 0 ... 0])",
+                 check=Check("at most 3 order rows", lambda a: len(a) <= 3 * m,
+                             lambda a: f"{len(a)} rows: at most 3 order = {3 * m} (y = C x cannot hold more)"),
                  doc="output matrix C of y = C x (x stacks p and its m - 1 derivatives)")
     agent = Integrator.positions(m) if c is None else Integrator(m=m, C=c)
     law = dy.get("law", str, "follower1", check=one_of(LAWS, "law"), doc="the followers' control law")
@@ -98,19 +113,24 @@ def gains(gn: Reader, m: int) -> GainSpec:
     def _auto(key: str, kind: type, doc: str):
         is_poles = kind is tuple
         v = gn.raw(key, "auto", type_text='"auto" or ' + ("array of order numbers" if is_poles else "number"),
-                   range_text="< 0 each" if is_poles else "> 0", doc=doc)
+                   range_text=f"[-{MAX_GAIN:g}, 0) each" if is_poles else f"(0, {MAX_GAIN:g}]", doc=doc)
         if v == "auto":
             return None
         if kind is float and isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0:
             if not np.isfinite(v):
                 raise gn.err(key, f"must be a finite number, got {v!r}")
+            if v > MAX_GAIN:
+                raise gn.err(key, f"must be at most {MAX_GAIN:g} (the bound of what is physical here)")
             return float(v)
         if is_poles and isinstance(v, list):
             arr = gn.parse_array(key, (m,), Check("< 0 each", lambda a: bool(np.all(a < 0)), "poles must be negative"))
+            gn.require(key, arr, Check("", lambda a: bool(np.all(a >= -MAX_GAIN)),
+                                       f"each pole must be >= -{MAX_GAIN:g} (the bound of what is physical here)"),
+                       record=False)
             return tuple(arr.tolist())
         raise gn.err(key, f"expected \"auto\" or a positive number, got {v!r}")
 
-    phi = gn.get("boundary_layer", float, 0.0, check=at_least(0),
+    phi = gn.get("boundary_layer", float, 0.0, check=up_to(MAX_GAIN),
                  doc='width phi of sat(v / phi) with switching = "boundary"')
     # boundary_layer alone still means switching = "boundary"
     switching = gn.get("switching", str, "boundary" if phi > 0 else "implicit", check=one_of(SWITCHINGS, "switching"),
@@ -121,10 +141,11 @@ def gains(gn: Reader, m: int) -> GainSpec:
     gn.require("boundary_layer", phi, Check('0 unless switching = "boundary"', lambda v: switching == "boundary" or not v > 0,
                                             f"applies only to switching = \"boundary\" (switching is \"{switching}\")"))
     poles = _auto("poles", tuple, "poles of the observer gain K (negative reals); auto: from the decay rate")
-    decay = gn.get("decay", float, 1.0, check=positive, doc="1/s, decay rate of the observer and coupling LMIs")
+    decay = gn.get("decay", float, 1.0, check=up_to(MAX_GAIN, "1/s", strict_low=True),
+                   doc="1/s, decay rate of the observer and coupling LMIs")
     c1 = _auto("c1", float, "coupling gain c1; auto: from the LMI")
     c2 = _auto("c2", float, "gain c2 of the discontinuous term c2 sgn(v); auto: measured on the maneuver")
-    zeta = gn.get("zeta", float, 1.0, check=positive, doc="the leaders' damping factor zeta")
+    zeta = gn.get("zeta", float, 1.0, check=up_to(MAX_GAIN, strict_low=True), doc="the leaders' damping factor zeta")
     gn.finish()
     return GainSpec(poles=poles, decay=decay, c1=c1, c2=c2, zeta=zeta, boundary_layer=phi, switching=switching)
 

@@ -8,18 +8,19 @@ import numpy as np
 
 from ..world.corridor import Corridor, Opening, Wall
 from .checks import MAX_LENGTH, MAX_TABLES, Check, one_of, up_to, within
-
-_SIZE = up_to(MAX_LENGTH, "m", strict_low=True)
 from .paths import drone_file
 from .reader import Reader
 
 __all__ = ["world", "corridor"]
 
+_SIZE = up_to(MAX_LENGTH, "m", strict_low=True)
+
 
 def world(wd: Reader, path: Path) -> dict:
     """The ``[world]`` keys of :class:`.model.Scenario` (``drone`` resolved to a file)."""
     length_scale = wd.get("length_scale", float, 1.0, check=up_to(1000.0, strict_low=True), doc="m per paper unit")
-    altitude = wd.get("altitude", float, 0.0, doc="m, height of the paper's origin (z = 0) in the world")
+    altitude = wd.get("altitude", float, 0.0, check=within(-MAX_LENGTH, MAX_LENGTH, unit="m"),
+                      doc="m, height of the paper's origin (z = 0) in the world")
     start = wd.get("start", str, "hover", check=one_of(("hover", "ground")),
                    doc="the drones start hovering at their first reference, or on the ground")
     takeoff = wd.get("takeoff_time", float, 0.0, check=up_to(600.0, "s"),

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .io import atomic_path
-from .sweeps import _number, canonical, wilson_interval
+from .sweep_cells import _number, canonical, wilson_interval
 
 __all__ = ["sweep_figure"]
 

@@ -30,8 +30,6 @@ import csv
 import hashlib
 import itertools
 import json
-import math
-import numbers
 import os
 import socket
 import sys
@@ -47,6 +45,7 @@ from . import scenario as _scenario
 from .errors import UsageError
 from .io import atomic_path, output_dir, write_json
 from .scenario.overrides import plain
+from .sweep_cells import _number, canonical, wilson_interval
 from .sweep_worker import flatten, fly_row
 
 __all__ = ["sweep", "SweepResult", "wilson_interval", "parse_vary", "grid_cells", "summarize", "sweep_figure",
@@ -76,17 +75,6 @@ class SweepResult:
     @property
     def errors(self) -> list:
         return [r for r in self.rows if r.get("error")]
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """The Wilson score interval (95 % by default) of a success rate ``successes / n``."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
 
 
 def parse_vary(text: str) -> tuple[str, list]:
@@ -120,25 +108,6 @@ def _split_top(raw: str) -> list[str]:
         cur += ch
     parts.append(cur.strip())
     return parts
-
-
-def canonical(value: object) -> object:
-    """A value as the scenario reads it, hashable: numbers by their value (``0`` and ``0.0`` are
-    one), lists as tuples, tables as sorted tuples. Two values with the same canonical form are
-    the same cell."""
-    value = plain(value)
-    if isinstance(value, bool):
-        return ("bool", value)
-    if isinstance(value, numbers.Integral):
-        return ("num", int(value))
-    if isinstance(value, numbers.Real):
-        v = float(value)
-        return ("num", int(v)) if math.isfinite(v) and v.is_integer() else ("num", v)
-    if isinstance(value, (list, tuple)):
-        return ("list", tuple(canonical(v) for v in value))
-    if isinstance(value, Mapping):
-        return ("table", tuple(sorted((str(k), canonical(v)) for k, v in value.items())))
-    return ("str", value) if isinstance(value, str) else ("other", repr(value))
 
 
 def _values(key: str, vals: object) -> list:
@@ -463,10 +432,6 @@ def summarize(keys, cells: list[dict], rows: list[dict]) -> list[dict]:
                     "worst_clearance_m": min(clear) if clear else None,
                     "worst_tracking_error_m": max(err) if err else None})
     return out
-
-
-def _number(v: object) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
 def sweep_figure(keys, cells: list[dict], path: str | os.PathLike, title: str = "success rate") -> Path:

@@ -286,7 +286,8 @@ def test_speeds_outside_their_bounds_name_the_speed(capsys):
     maneuver.speed in one line, and the slow one is refused quickly (the cost does not grow with
     the maneuver's length)."""
     import time
-    for speed, reason in ((1e300, r"must be at most 100 m/s"), (1e-3, r"0.001 m/s makes a maneuver of .* over the 3600 s")):
+    for speed, reason in ((1e300, r"must be at most 100 m/s"),
+                          (1e-3, r"0.001 m/s makes a maneuver of .* over the 3600 s")):
         t0 = time.perf_counter()
         assert main(["design", "paper_design", "--set", f"maneuver.speed={speed}"]) == 2
         err = capsys.readouterr().err

@@ -14,7 +14,7 @@ import pytest
 import swarm
 from swarm.cli import main
 from swarm.errors import UsageError
-from swarm.sweeps import _TIMING, flatten, grid_cells, parse_vary, wilson_interval
+from swarm.sweeps import _TIMING, flatten, fly_row, grid_cells, parse_vary, wilson_interval
 
 SHORT = {"duration": 2.0}  # the paper's first 2 s: the same loop, a tenth of the time
 GRID = {"noise": [0.0, 0.01], "disturbance.wind.speed": [0.0, 2.0]}
@@ -140,7 +140,6 @@ def test_a_run_past_its_timeout_stops():
 
 
 def test_a_failing_run_becomes_a_row_on_the_worker_side():
-    from swarm.sweeps import fly_row
     sc = swarm.load_scenario("paper", overrides=SHORT)
     row = fly_row(sc.source, str(sc.path), 0, 1e-9)
     assert row["error"].startswith("TimeoutError: paper: the run exceeded") and row["run_wall_s"] > 0
@@ -234,3 +233,29 @@ def test_a_resume_over_damaged_run_files_flies_them_again_and_every_run_counts_o
     for row in (again.rows[0], again.rows[1], again.rows[7]):  # re-flown; flown after the worker kept its parts
         sc = swarm.load_scenario("paper", overrides={**ONE_SECOND, **{k: row[k] for k in VECTOR}})
         _same_metrics(row, swarm.fly(sc, seed=row["seed"]).metrics)
+
+
+def test_a_worker_keeps_what_runs_share_and_rebuilds_what_their_overrides_touch(monkeypatch):
+    """In one worker process: a second seed reuses the scenario, the gains and the scene; a wind
+    (a disturbance) reuses the gains and the scene; a wider opening rebuilds the scene only. The
+    rows are those of single flights."""
+    from swarm import sweep_worker
+    monkeypatch.setattr(sweep_worker, "_CACHES", {})
+    sc = swarm.load_scenario("paper", overrides=ONE_SECOND)
+
+    def tables(**cell):
+        return swarm.sweeps._tables(sc, cell)
+
+    def sizes():
+        return {k: len(v) for k, v in sweep_worker._CACHES.items()}
+    rows = [fly_row(tables(), str(sc.path), 0, None), fly_row(tables(), str(sc.path), 1, None)]
+    assert sizes() == {"scenario": 1, "gains": 1, "drone": 1, "scene": 1}
+    rows.append(fly_row(tables(**{"disturbance.wind.speed": 2.0}), str(sc.path), 1, None))
+    assert sizes() == {"scenario": 2, "gains": 1, "drone": 1, "scene": 1}
+    wider = {"world.corridor.wall[0].opening[0].width": 14.5}
+    rows.append(fly_row(tables(**wider), str(sc.path), 0, None))
+    assert sizes() == {"scenario": 3, "gains": 1, "drone": 1, "scene": 2}
+    for row, (seed, cell) in zip(rows, [(0, {}), (1, {}), (1, {"disturbance.wind.speed": 2.0}), (0, wider)]):
+        assert row["error"] == "" and row["warnings"] == ""
+        single = swarm.fly(swarm.load_scenario("paper", overrides={**ONE_SECOND, **cell}), seed=seed)
+        _same_metrics(row, single.metrics)

@@ -108,7 +108,10 @@ def test_the_1000_drone_scene_builds_within_ten_seconds(sc):
     assert scene.n_drones == 1000 and scene.thrust_mode == "wrench"
 
 
-@pytest.mark.parametrize("n", [2, 7, 300])
+@pytest.mark.parametrize("n", [2, 7, 33, 300])
 def test_the_nearest_drone_distance_from_the_kd_tree_is_the_least_pair_distance(n):
     pos = np.random.default_rng(n).uniform(-5, 5, (n, 3))
-    assert nearest_distance(pos) == pytest.approx(pdist(pos).min(), rel=1e-12)
+    least = pdist(pos).min()
+    assert nearest_distance(pos) == pytest.approx(least, rel=1e-12)
+    for below in (0.5 * least, least, 2 * least):  # the running minimum: only closer pairs are searched
+        assert nearest_distance(pos, below) == pytest.approx(min(below, least), rel=1e-12)

@@ -55,7 +55,7 @@ class FlightLog:
             self.err_max = max(self.err_max, float(e.max()))
             np.maximum(self.err_drone, e, out=self.err_drone)
         if n > 1:  # each drone's nearest other drone from a KD-tree: O(N log N), never all pairs
-            self.min_inter = min(self.min_inter, nearest_distance(pos))
+            self.min_inter = nearest_distance(pos, self.min_inter)
         if len(self.walls):
             near = np.abs(x[None, :] - self._wall_x) < self._reach  # (W, N): drones within a wall's reach
             if near.any():
@@ -92,8 +92,16 @@ class FlightLog:
         return out
 
 
-def nearest_distance(pos: np.ndarray) -> float:
-    """The least distance (m) between two of the points ``pos`` (N, 3), N >= 2: each point's
-    nearest other point from a KD-tree (``cKDTree.query`` with k = 2), O(N log N)."""
-    d, _ = cKDTree(pos).query(pos, k=2)
-    return float(d[:, 1].min())
+def nearest_distance(pos: np.ndarray, below: float = np.inf) -> float:
+    """min(below, the least distance (m) between two of the points ``pos`` (N, 3)), N >= 2, from a
+    KD-tree, never all pairs: each point's nearest other point (``query``, k = 2), or, given a
+    finite ``below`` (the running minimum), only the pairs closer than it (``query_pairs``:
+    usually none: half the full query's cost at 1,000 drones, and below pdist's at 7)."""
+    tree = cKDTree(pos, balanced_tree=False, compact_nodes=False)  # cheaper to build, as quick to query
+    if not np.isfinite(below):
+        d, _ = tree.query(pos, k=2)
+        return float(d[:, 1].min())
+    pairs = tree.query_pairs(below, output_type="ndarray")
+    if not len(pairs):
+        return float(below)
+    return float(min(below, np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1).min()))

@@ -1,23 +1,27 @@
-"""Run mutmut's mutants of one module, fast (docs/mutation.md, "The driver").
+"""Run mutmut's mutants of one module, one fresh process per mutant (docs/development.md, "Mutation testing").
 
-    python tests/mutation.py swarm/planning/planner.py --tests tests/test_planner.py ... \
-        [--functions fastest_mode,_SigmaResponse] [--every 4 [--offset 1]] [--budget 25] [--survivors-of FILE] [--out FILE]
+    python tests/mutation.py swarm/planning/formation.py --tests tests/test_formation.py ... \
+        [--functions follower_matrix,FollowerMatrix] [--every 3 [--offset 1]] [--budget 25] \
+        [--survivors-of FILE] [--out FILE]
+    python tests/mutation.py --summary FILE...
 
-mutmut (3.10) only generates the mutants; this driver runs them, for three reasons a plain
-`NUMBA_DISABLE_JIT=1 mutmut run` is slow here:
-- every other module stays the original, and the module's own numba kernels are compiled from
-  their original source, so only its Python code runs through mutmut's trampolines (its
-  kernels' mutants need `--jit-off`, which runs the kernels as Python);
-- each mutant runs in a child forked from a parent that has only imported and flown a short
-  warm-up (no thread exists at the fork; mutmut's own fork hung on a lock now and then);
-- each mutant runs only the tests that call its function (recorded once through the
-  trampolines' stats mode), fastest first, `-x --tb=no` (pytest's traceback of a failure
-  parses the whole mutated module: 26 s for planner.py).
-Mutants that change only a string literal (an error's wording) are compared as syntax trees
-with their original, string constants blanked, and are not run.
+mutmut (3.10) only generates the mutants (`mutate_file_contents`, the same trampolines as
+`mutmut run`); this driver runs them:
+- the scratch copy mutates the one module; every other module stays the original, and the
+  module's own numba kernels are compiled from their original source, so only its Python code
+  runs through the trampolines (its kernels' mutants need `--jit-off`, which runs them as Python);
+- each mutant runs in a process of its own, started fresh (spawned: a new interpreter, nothing
+  inherited but the environment; a fork of a parent that had imported the libraries hung on a
+  lock now and then), with `MUTANT_UNDER_TEST` naming the mutant, so the CLI's subprocesses run
+  it too;
+- it runs only the tests that call its function (recorded once, in a spawned stats run, through
+  the trampolines' stats mode), fastest first, `-x --tb=no`.
+Every mutant is run, those that change only a string literal (an error's wording) too; their
+rows say `"strings_only": true`.
 
-Writes one JSON line per mutant: name, function, status (killed, survived, timeout,
-message-only, no tests), seconds. Outside CI: a module takes hours on two cores.
+Writes one JSON line per mutant: module, mutant, function, status (killed, survived, timeout,
+no tests, error N), strings_only, tests, seconds. A module takes an hour or more on two cores:
+sample with --every.
 """
 from __future__ import annotations
 
@@ -28,37 +32,15 @@ import os
 import re
 import shutil
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _work_copy(module: str, work: Path) -> Path:
-    """A copy of the repository whose [tool.mutmut] mutates `module` alone; mutmut generates
-    its mutants there. Returns mutmut's `mutants/` folder."""
-    if work.exists():
-        shutil.rmtree(work)
-    shutil.copytree(ROOT, work, ignore=shutil.ignore_patterns(".git", "mutants", "*.egg-info", "runs", "out",
-                                                              "mutation-results.jsonl"))
-    text = (work / "pyproject.toml").read_text()
-    text = re.sub(r"only_mutate = \[.*?\]", f'only_mutate = ["{module}"]', text, flags=re.S)
-    text = text.replace("mutate_only_covered_lines = true", "mutate_only_covered_lines = false")
-    (work / "pyproject.toml").write_text(text)
-    os.chdir(work)
-    from mutmut import __main__ as mm
-    from mutmut.mutation.trampoline import set_mutant_under_test
-    set_mutant_under_test("mutant_generation")
-    mm.config()
-    mm.makedirs(mm.get_mutants_dir(), exist_ok=True)
-    mm.copy_src_dir()
-    mm.copy_also_copy_files()
-    mm.create_mutants(1)
-    set_mutant_under_test("")
-    mutants = mm.get_mutants_dir().resolve()
-    shutil.copytree(work / "tests", mutants / "tests", dirs_exist_ok=True)
-    return mutants
+# pytest in the child (no xdist workers: the stats plugin must see the tests), quiet, no cache
+_QUIET = ["-n", "0", "-q", "--tb=no", "-p", "no:cacheprovider"]
+_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
 
 def _kernels(source: str) -> list[str]:
@@ -73,16 +55,30 @@ def _kernels(source: str) -> list[str]:
     return names
 
 
-def _rejit(original: str, mutated_path: Path) -> None:
-    """Append the module's kernels, from the original source, compiled, to the mutated module:
-    numba cannot compile a trampoline."""
-    tree = ast.parse(original)
-    names = set(_kernels(original))
-    defs = [ast.get_source_segment(original, n) for n in tree.body
+def _rejit(original: str, mutated: str) -> str:
+    """The mutated module with its kernels appended, from the original source, compiled: numba
+    cannot compile a trampoline."""
+    names = _kernels(original)
+    if not names:
+        return mutated
+    defs = [ast.get_source_segment(original, n) for n in ast.parse(original).body
             if isinstance(n, ast.FunctionDef) and n.name in names]
     tail = "\n\n# original kernels, compiled (tests/mutation.py)\n" + "\n\n".join(defs) + "\n"
-    tail += "".join(f"{k} = njit(cache=True)({k})\n" for k in _kernels(original))
-    mutated_path.write_text(mutated_path.read_text() + tail)
+    return mutated + tail + "".join(f"{k} = njit(cache=True)({k})\n" for k in names)
+
+
+def _work_copy(module: str, work: Path, jit_off: bool) -> str:
+    """A copy of the repository at `work` whose `module` holds all of mutmut's mutants of it.
+    Returns the mutated source."""
+    from mutmut.mutation.file_mutation import mutate_file_contents
+    if work.exists():
+        shutil.rmtree(work)
+    shutil.copytree(ROOT, work, ignore=shutil.ignore_patterns(
+        ".git", "mutants", "*.egg-info", "runs", "out", "renders", "__pycache__", ".hypothesis", "*.jsonl"))
+    original = (ROOT / module).read_text()
+    mutated = mutate_file_contents(module, original).code
+    (work / module).write_text(mutated if jit_off else _rejit(original, mutated))
+    return mutated
 
 
 def _blank(node: ast.AST) -> str:
@@ -96,7 +92,7 @@ def _blank(node: ast.AST) -> str:
 
 
 def _mutants(mutated: str) -> list[tuple[str, str, bool]]:
-    """(mutant key, mangled function, message-only) for every mutant of the mutated module."""
+    """(mutant key, mangled function, strings only) for every mutant of the mutated module."""
     defs = {}
     for node in ast.walk(ast.parse(mutated)):
         if isinstance(node, ast.FunctionDef) and "__mutmut_" in node.name:
@@ -109,10 +105,6 @@ def _mutants(mutated: str) -> list[tuple[str, str, bool]]:
         orig = defs.get(f"{func}__mutmut_orig")
         out.append((name, func, orig is not None and _blank(orig) == _blank(node)))
     return sorted(out, key=lambda t: (t[1], int(t[0].rpartition("_")[2])))
-
-
-# pytest in this process (no xdist workers: the plugins below must see the tests), quiet, no cache
-_QUIET = ["-n", "0", "-q", "--tb=no", "-p", "no:cacheprovider"]
 
 
 class _Stats:
@@ -162,135 +154,136 @@ class _Stats:
         return out
 
 
-class _Select:
-    """pytest plugin: only the given node ids, in the given order."""
-
-    def __init__(self, order):
-        self.rank = {nid: i for i, nid in enumerate(order)}
-
-    def pytest_collection_modifyitems(self, session, config, items):
-        keep = [it for it in items if it.nodeid in self.rank]
-        keep.sort(key=lambda it: self.rank[it.nodeid])
-        config.hook.pytest_deselected(items=[it for it in items if it.nodeid not in self.rank])
-        items[:] = keep
-
-
-def _pytest(args, plugins, timeout):
-    """pytest.main in a forked child; its exit status (or 'timeout')."""
+def _stats_child(out: str, args: list[str]) -> int:
+    """In the spawned stats process (MUTANT_UNDER_TEST=stats): run the tests, write the hits."""
     import pytest
-    pid = os.fork()
-    if pid == 0:
-        signal.alarm(int(timeout)) if timeout else None
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, 1), os.dup2(devnull, 2)
-        try:
-            code = pytest.main(args, plugins=plugins)
-        except BaseException:
-            code = 3
-        os._exit(int(code))
+
+    import swarm
+    if not Path(swarm.__file__).resolve().is_relative_to(Path.cwd().resolve()):
+        raise SystemExit(f"tests/mutation.py: swarm imports from {swarm.__file__}, not the scratch copy")
+    stats = _Stats()
+    pytest.main([*args, *_QUIET], plugins=[stats])
+    Path(out).write_text(json.dumps({"hits": {k: sorted(v) for k, v in stats.merged().items()},
+                                     "seconds": stats.seconds}))
+    return 0
+
+
+def _spawn(argv: list[str], work: Path, mutant: str, timeout: float | None) -> int | str:
+    """Run `argv` in a new interpreter in `work` with `mutant` active; its exit status, or
+    'timeout' (its whole process group is killed then)."""
+    env = {**os.environ, "MUTANT_UNDER_TEST": mutant, "PYTHONPATH": str(work)}
+    env.update({v: "1" for v in _THREADS})
+    proc = subprocess.Popen([sys.executable, *argv], cwd=work, env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        _, status = os.waitpid(pid, 0)
+        return proc.wait(timeout=timeout or None)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        return "timeout"
     except KeyboardInterrupt:
-        os.kill(pid, signal.SIGKILL)
+        os.killpg(proc.pid, signal.SIGKILL)
         raise
-    if os.WIFSIGNALED(status):
-        return "timeout" if os.WTERMSIG(status) == signal.SIGALRM else f"signal {os.WTERMSIG(status)}"
-    return os.WEXITSTATUS(status)
 
 
-def main(argv=None) -> int:
+def _tests_by_function(a, work: Path) -> tuple[dict, dict]:
+    """{mangled function: [node ids that call it]}, {node id: seconds}, from a spawned stats run."""
+    stats_file = work / "stats.json"
+    code = _spawn(["tests/mutation.py", "--stats-child", str(stats_file), *a.tests, "-m", a.marks],
+                  work, "stats", None)
+    if not stats_file.exists():
+        raise SystemExit(f"tests/mutation.py: the stats run failed (exit status {code})")
+    stats = json.loads(stats_file.read_text())
+    by_func: dict = {}
+    for nid, names in stats["hits"].items():
+        for name in names:
+            by_func.setdefault(name.rpartition(".")[2], []).append(nid)
+    return by_func, stats["seconds"]
+
+
+def _select(tests: list[str], seconds: dict, budget: float) -> list[str]:
+    """The tests fastest first, cut after `budget` s of them (0: all)."""
+    tests = sorted(tests, key=lambda t: seconds.get(t, 0.0))
+    if not budget:
+        return tests
+    acc, keep = 0.0, []
+    for t in tests:
+        keep.append(t)
+        acc += seconds.get(t, 0.0)
+        if acc > budget:
+            break
+    return keep
+
+
+def summary(files: list[str]) -> str:
+    """Per module: killed over every mutant run (strings counted), and the strings-only share."""
+    rows = [json.loads(line) for f in files for line in Path(f).read_text().splitlines() if line.strip()]
+    lines = []
+    for mod in sorted({r["module"] for r in rows}):
+        mine = {r["mutant"]: r for r in rows if r["module"] == mod}.values()  # a re-run replaces a row
+        killed = sum(r["status"] == "killed" for r in mine)
+        strings = [r for r in mine if r.get("strings_only")]
+        lines.append(f"{mod}: {killed} of {len(mine)} killed ({100 * killed / max(1, len(mine)):.1f} %); "
+                     f"strings only: {sum(r['status'] == 'killed' for r in strings)} of {len(strings)}; "
+                     f"not killed: {', '.join(sorted(r['mutant'] for r in mine if r['status'] != 'killed')) or '-'}")
+    return "\n".join(lines)
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("module", help="e.g. swarm/planning/planner.py")
+    ap.add_argument("module", help="e.g. swarm/planning/formation.py")
     ap.add_argument("--tests", nargs="+", default=["tests/"], help="test files whose tests may run")
-    ap.add_argument("--functions", default="", help="comma-separated names; mutants of the functions (or classes) matching one")
+    ap.add_argument("--marks", default="not render and not slow", help="pytest -m expression of the tests to run")
+    ap.add_argument("--functions", default="", help="comma-separated names: mutants of the functions (classes) named")
     ap.add_argument("--every", type=int, default=1, help="run every k-th mutant of each function")
-    ap.add_argument("--offset", type=int, default=0, help="with --every K: start at this one (0..K-1), e.g. the other half")
-    ap.add_argument("--budget", type=float, default=0, help="stop a mutant's tests after this many seconds of them (0: all)")
+    ap.add_argument("--offset", type=int, default=0, help="with --every K: start at this one (0..K-1)")
+    ap.add_argument("--budget", type=float, default=0, help="stop a mutant's tests after this many s of them (0: all)")
     ap.add_argument("--timeout", type=float, default=600, help="seconds before a mutant counts as a timeout")
     ap.add_argument("--survivors-of", help="a result file of an earlier run: run only its survivors again")
     ap.add_argument("--jit-off", action="store_true", help="run the kernels as Python (their mutants too)")
     ap.add_argument("--work", default="/tmp/swarm-mutation", help="scratch copy of the repository")
     ap.add_argument("--out", default="mutation-results.jsonl")
-    a = ap.parse_args(argv)
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-        os.environ[var] = "1"  # no thread pool in the parent: a thread held at a fork can hang the child
-    out = Path(a.out).resolve()
+    return ap
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["--stats-child"]:
+        return _stats_child(argv[1], argv[2:])
+    if argv[:1] == ["--summary"]:
+        print(summary(argv[1:]))
+        return 0
+    a = _parser().parse_args(argv)
     if a.jit_off:
         os.environ["NUMBA_DISABLE_JIT"] = "1"
-    original = (ROOT / a.module).read_text()
-    mutants = _work_copy(a.module, Path(a.work) / Path(a.module).stem)
-    mutated_path = mutants / a.module
-    mutated = mutated_path.read_text()
-    if not a.jit_off:
-        _rejit(original, mutated_path)
-    os.chdir(mutants)
-    sys.path.insert(0, str(mutants))
-    os.environ["PYTHONPATH"] = str(mutants)  # the CLI's subprocesses import the mutant too
+    out = Path(a.out).resolve()
+    work = Path(a.work).resolve() / Path(a.module).stem
+    mutated = _work_copy(a.module, work, a.jit_off)
     modname = a.module[:-3].replace("/", ".")
-
-    import numpy, scipy, mujoco, cvxpy, pytest  # noqa: F401,E401  imported before the fork
-    import swarm
-    assert Path(swarm.__file__).resolve().is_relative_to(mutants), swarm.__file__
-    from mutmut.mutation.trampoline import set_mutant_under_test
-    if not a.jit_off:  # warm-up: the kernels compiled before the fork
-        swarm.fly(swarm.load_scenario("paper", overrides={"duration": 1.0}))
-        swarm.plan(swarm.load_scenario("paper"))
-    if Path("/proc/self/task").exists() and len(os.listdir("/proc/self/task")) > 1:
-        print("warning: threads exist before the fork; a child may hang", file=sys.stderr)
-
-    # which tests call which function, in a child too: the tests may leave threads behind
-    stats_file = mutants / "stats.json"
-    pid = os.fork()
-    if pid == 0:
-        stats = _Stats()
-        set_mutant_under_test("stats")
-        pytest.main([*a.tests, *_QUIET, "-m", "not render"], plugins=[stats])
-        stats_file.write_text(json.dumps({"hits": {k: sorted(v) for k, v in stats.merged().items()},
-                                          "seconds": stats.seconds}))
-        os._exit(0)
-    os.waitpid(pid, 0)
-    stats = json.loads(stats_file.read_text())
-    seconds = stats["seconds"]
-    by_func = {}
-    for nid, names in stats["hits"].items():
-        for name in names:
-            by_func.setdefault(name.rpartition(".")[2], []).append(nid)
+    by_func, seconds = _tests_by_function(a, work)
 
     wanted = [w for w in a.functions.split(",") if w]
     todo = [m for m in _mutants(mutated)
             if not wanted or any(re.search(rf"(^x_|ǁ){re.escape(w)}(ǁ|$)", m[1]) for w in wanted)]
     if a.survivors_of:
         rows = [json.loads(line) for line in Path(a.survivors_of).read_text().splitlines() if line.strip()]
-        again = {r["mutant"] for r in rows if r["status"] == "survived" and r["module"] == a.module}
+        again = {r["mutant"] for r in rows if r["status"] != "killed" and r["module"] == a.module}
         todo = [t for t in todo if t[0] in again]
-    seen = {}
+    seen: dict = {}
     with out.open("a") as f:
-        for name, func, message_only in todo:
+        for name, func, strings_only in todo:
             seen[func] = seen.get(func, -1) + 1
             if (seen[func] - a.offset) % a.every:
                 continue
-            tests = sorted(by_func.get(func, []), key=seconds.get)
-            if a.budget:
-                acc, keep = 0.0, []
-                for t in tests:
-                    keep.append(t)
-                    acc += seconds[t]
-                    if acc > a.budget:
-                        break
-                tests = keep
+            tests = _select(by_func.get(func, []), seconds, a.budget)
             t0 = time.perf_counter()
-            if message_only:
-                status = "message-only"
-            elif not tests:
+            if not tests:
                 status = "no tests"
             else:
-                set_mutant_under_test(f"{modname}.{name}")
-                code = _pytest([*a.tests, *_QUIET, "-x"],
-                               [_Select(tests)], a.timeout)
-                set_mutant_under_test("")
+                code = _spawn(["-m", "pytest", *tests, *_QUIET, "-x"], work, f"{modname}.{name}", a.timeout)
                 status = {0: "survived", 1: "killed"}.get(code, code if code == "timeout" else f"error {code}")
             row = {"module": a.module, "mutant": name, "function": func, "status": status,
-                   "tests": len(tests), "seconds": round(time.perf_counter() - t0, 1)}
+                   "strings_only": strings_only, "tests": len(tests), "seconds": round(time.perf_counter() - t0, 1)}
             f.write(json.dumps(row) + "\n")
             f.flush()
             print(json.dumps(row), flush=True)

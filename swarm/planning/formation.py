@@ -15,8 +15,12 @@ onto the null space, normalised to unit norm. Among unit weight vectors this one
 largest diagonal entry ``sum_j w_ij`` of ``Omega_ff``, which pushes the matrix towards
 diagonal dominance (good conditioning), and it does not depend on the basis the SVD
 returns, so the choice is deterministic. With an exactly one-dimensional null space it is
-the unique weight vector up to scale. Every row is scaled to unit norm with a positive
-diagonal entry; ``Omega_bar`` does not depend on that scale.
+the unique weight vector up to scale. Every row is scaled to unit norm; its diagonal entry
+``sum_j w_ij = ||P 1||`` (P the projector onto the null space) is then positive, unless every
+weight vector sums to zero, where the row is the SVD's first null vector with its sign. No result
+depends on a row's sign: with a diagonal D of signs (D^2 = I), ``Omega_bar``, ``Omega_hat``,
+``Omega_ff^T Omega_ff`` (c1's bound, Theorem 3), ``sigma`` and the singular values of ``Omega_ff``
+are unchanged; ``Omega_bar`` and ``sigma`` do not depend on a row's scale either.
 """
 
 from __future__ import annotations
@@ -52,7 +56,8 @@ def displacement_weights(nominal: np.ndarray, i: int, neighbors: Sequence[int]) 
     Solves eq. (element): the weight vector lies in the null space of ``[e_ij e_ik ...]``
     (d x k). Covers the paper's cases (i)-(iii) (four non-coplanar, three coplanar or two
     colinear neighbours in 3-D) and larger neighbour sets with the rule in the module doc.
-    Returns a unit vector with ``sum(w) > 0`` where possible.
+    Returns a unit vector; its sum, the follower's diagonal entry in Omega_ff, is ``||P 1|| > 0``
+    (P the projector onto the null space) unless every weight vector sums to zero.
     """
     r = np.asarray(nominal, dtype=float)
     nb = list(neighbors)
@@ -67,10 +72,7 @@ def displacement_weights(nominal: np.ndarray, i: int, neighbors: Sequence[int]) 
     w = basis @ (basis.T @ ones)
     if np.linalg.norm(w) < 1e-9:  # every weight vector sums to zero: take the first basis vector
         w = basis[:, 0]
-    w = w / np.linalg.norm(w)
-    if w.sum() < 0 or (abs(w.sum()) < 1e-12 and w[np.argmax(np.abs(w))] < 0):
-        w = -w
-    return w
+    return w / np.linalg.norm(w)
 
 
 @dataclass(frozen=True)
@@ -112,12 +114,9 @@ class FollowerMatrix:
         """Raise FormationError naming the undetermined followers if Omega_ff is singular."""
         if self.localizable:
             return
+        # not localizable: s_min <= 1e-12 s_max, so the null space at 1e-8 is never empty
         basis = _null_space(self.omega_ff, rtol=1e-8)
-        if basis.shape[1] == 0:  # numerically nonsingular but badly conditioned
-            bad = list(self.followers)
-        else:
-            mask = np.abs(basis).max(axis=1) > 1e-6
-            bad = [self.followers[k] for k in np.flatnonzero(mask)]
+        bad = [self.followers[k] for k in np.flatnonzero(np.abs(basis).max(axis=1) > 1e-6)]
         raise FormationError(
             f"formation is not localizable: Omega_ff is singular (condition {self.condition:.3g}); "
             f"followers {bad} are left undetermined by the leaders; give them neighbours that "
@@ -143,7 +142,8 @@ def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
     """
     r = np.asarray(nominal, dtype=float)
     if r.ndim != 2 or r.shape[1] not in (2, 3) or r.shape[0] < 2:
-        raise FormationError(f"nominal formation must be an (n, 2) or (n, 3) array, got shape {r.shape}")
+        raise FormationError(f"nominal formation must be an (n, 2) or (n, 3) array with n >= 2, got shape "
+                             f"{r.shape}")
     if not np.all(np.isfinite(r)):
         raise FormationError("nominal formation has non-finite coordinates")
     n, d = r.shape
@@ -210,8 +210,8 @@ def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
     omega_fl = omega_f[:, lead]
     omega_ff = omega_f[:, follow]
     s = np.linalg.svd(omega_ff, compute_uv=False)
-    cond = float(s[0] / s[-1]) if s[-1] > 1e-12 * max(s[0], 1e-300) else float("inf")
-    localizable = bool(np.isfinite(cond) and cond < 1e12)
+    localizable = bool(s[-1] > 1e-12 * s[0])  # condition below 1e12 (s[0] = 0: not localizable)
+    cond = float(s[0] / s[-1]) if localizable else np.inf
     bar = hat = None
     if localizable:
         bar = np.linalg.solve(omega_ff, omega_f)
@@ -225,4 +225,4 @@ def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
 
 def follower_shape(fm: FollowerMatrix, g_l: np.ndarray) -> np.ndarray:
     """Followers' shape ``g_f = -(Omega_ff^-1 Omega_fl (x) I) g_l`` (eq. vcon1), g_l: (..., n_l, d)."""
-    return -np.einsum("fl,...ld->...fd", fm.sigma_matrix, np.asarray(g_l, dtype=float))
+    return -np.einsum("fl,...ld->...fd", fm.sigma_matrix, g_l)

@@ -26,7 +26,7 @@ def clearance_in_opening(w, yz: np.ndarray, radius: float):
         margin = min(op.width / 2 - abs(u), op.height / 2 - abs(v)) - radius
         if op.width / 2 - abs(u) > 0 and op.height / 2 - abs(v) > 0 and margin > best[0]:
             best = (float(margin), op.name)
-    return best if best[1] is not None else (-np.inf, None)
+    return best
 
 
 def passage_verdicts(walls, times: dict, through: dict, n: int) -> tuple[Passage, ...]:

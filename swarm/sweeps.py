@@ -12,13 +12,14 @@ and its runs fly the designed maneuver), flown on a worker that keeps what the r
 (:mod:`swarm.sweep_worker`). The runs go to a ``LocalCluster`` of worker processes (one thread
 each) or to an existing scheduler (``scheduler="tcp://host:8786"``: the workers need this package
 and the scenario's drone file at the same path). As each run finishes, the client writes its row
-atomically to ``OUT/runs/KEY.json``, KEY a hash of the scenario, the cell's overrides and the seed:
+atomically to ``OUT/runs/KEY.json``, KEY a hash of the scenario, the cell's overrides (in their
+canonical form, :func:`swarm.sweep_cells.canonical`) and the seed:
 a sweep interrupted and started again with the same ``out`` skips the runs that have a row, and
-none is duplicated; a row file that cannot be read back as a row (empty, cut short, another
-shape) is flown again. A run that raises, or runs past ``timeout`` seconds, is an error row (its
+none is duplicated; a row file that cannot be read back as this run's row (empty, cut short,
+another shape, another run's) is flown again. A run that raises, or runs past ``timeout`` seconds, is an error row (its
 ``error`` text; delete its file to fly it again); a worker that dies is replaced and its run
 retried (Dask's ``retries``). At the end: ``results.csv`` (one row per run: the varied values, the
-seed, every scalar metric, the run's wall time, the error), ``summary.json`` (per grid cell: runs,
+seed, every scalar metric, the run's wall time, the error, MuJoCo's warnings), ``summary.json`` (per grid cell: runs,
 successes, success rate with its 95 % Wilson interval, worst wall clearance, worst tracking
 error) and ``success.png`` (a heat map over the first two varied keys, or a curve over one).
 """

@@ -64,8 +64,14 @@ def flatten(metrics: Mapping, prefix: str = "") -> dict:
 
 
 def _scenario(tables: dict, path: str):
+    """The validated scenario of ``tables``; one that asks to be designed (``design = "auto"``) is."""
     from . import scenario as _sc
-    return _kept("scenario", _digest([path, tables]), lambda: _sc.from_tables(copy.deepcopy(tables), Path(path)))
+
+    def make():
+        from .api import design
+        sc = _sc.from_tables(copy.deepcopy(tables), Path(path))
+        return design(sc) if sc.design is not None else sc
+    return _kept("scenario", _digest([path, tables]), make)
 
 
 def _gains(sc, tables: dict):

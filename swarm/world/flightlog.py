@@ -26,7 +26,7 @@ class FlightLog:
 
     KEYS = ("t", "pos", "vel", "quat", "ref_pos", "ref_vel", "plan_t", "plan_x", "plan_u", "switching", "ctrl")
 
-    def __init__(self, sim: "SwarmSim", walls):
+    def __init__(self, sim: SwarmSim, walls):
         self.sim, self.walls = sim, walls
         st = sim.state
         self._pos, self._quat, self._vel = st.qp[:, :3].copy(), st.qp[:, 3:].copy(), st.qv[:, :3].copy()

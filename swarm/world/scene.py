@@ -12,11 +12,10 @@ opening. A visual-only frame outlines each opening.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import Path
-
 import copy
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -148,30 +147,7 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
     spec.stat.extent = 20.0
     _materials(spec)
     wb = spec.worldbody
-    wb.add_light(name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, pos=[0, 0, 30], dir=[0.3, 0.2, -1], diffuse=[0.8, 0.8, 0.8],
-                 castshadow=True)
-    wb.add_light(name="fill", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, pos=[0, 0, 30], dir=[-0.3, -0.2, -1], diffuse=[0.3, 0.3, 0.3],
-                 castshadow=False)
-    wall_names: dict[str, str] = {}
-    if corridor is not None:
-        cx = (corridor.x_min + corridor.x_max) / 2
-        lx = (corridor.x_max - corridor.x_min) / 2
-        wb.add_geom(name="corridor:floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[lx + 20, corridor.width / 2 + 20, FLOOR_GRID],
-                    pos=[cx, 0, 0], material="floor")
-        for sgn, part in ((1, "left"), (-1, "right")):
-            nm = f"corridor:{part}"
-            wb.add_geom(name=nm, type=mujoco.mjtGeom.mjGEOM_BOX, size=[lx, 0.05, corridor.height / 2],
-                        pos=[cx, sgn * (corridor.width / 2 + 0.05), corridor.height / 2], material="side")
-            wall_names[nm] = part + "-wall"
-        if corridor.ceiling:
-            wb.add_geom(name="corridor:ceiling", type=mujoco.mjtGeom.mjGEOM_BOX, size=[lx, corridor.width / 2, 0.05],
-                        pos=[cx, 0, corridor.height + 0.05], material="side")
-            wall_names["corridor:ceiling"] = "ceiling"
-        for wall in corridor.walls:
-            for nm in _add_wall(spec, corridor, wall, frames=visual):
-                wall_names[nm] = wall.name
-    else:
-        wb.add_geom(name="corridor:floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, FLOOR_GRID], material="floor")
+    wall_names = _add_corridor(spec, corridor, frames=visual)
     centroid = wb.add_body(name="centroid", mocap=True, pos=[0, 0, 2])
     centroid.add_camera(name="chase", pos=[-16, -9, 7], xyaxes=[0.49, -0.87, 0, 0.25, 0.14, 0.96], fovy=55)
     centroid.add_camera(name="side", pos=[0, -24, 1], xyaxes=[1, 0, 0, 0, 0.05, 1], fovy=50)
@@ -215,6 +191,38 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
                  wall_of_geom=wall_of_geom, geom_drone=geom_drone,
                  centroid_mocap=int(model.body_mocapid[model.body("centroid").id]),
                  thrust_mode=thrust_mode, wrench=np.ascontiguousarray(drone.body_wrench, dtype=float), notes=notes)
+
+
+def _add_corridor(spec: mujoco.MjSpec, corridor: Corridor | None, frames: bool) -> dict[str, str]:
+    """The lights, the floor, the corridor's sides and ceiling and its passage walls; returns the
+    wall name of each collision geom (geom name -> wall)."""
+    wb = spec.worldbody
+    sun = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+    wb.add_light(name="sun", type=sun, pos=[0, 0, 30], dir=[0.3, 0.2, -1], diffuse=[0.8, 0.8, 0.8], castshadow=True)
+    wb.add_light(name="fill", type=sun, pos=[0, 0, 30], dir=[-0.3, -0.2, -1], diffuse=[0.3, 0.3, 0.3],
+                 castshadow=False)
+    plane, box = mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_BOX
+    wall_names: dict[str, str] = {}
+    if corridor is None:
+        wb.add_geom(name="corridor:floor", type=plane, size=[50, 50, FLOOR_GRID], material="floor")
+        return wall_names
+    cx = (corridor.x_min + corridor.x_max) / 2
+    lx = (corridor.x_max - corridor.x_min) / 2
+    wb.add_geom(name="corridor:floor", type=plane, size=[lx + 20, corridor.width / 2 + 20, FLOOR_GRID],
+                pos=[cx, 0, 0], material="floor")
+    for sgn, part in ((1, "left"), (-1, "right")):
+        nm = f"corridor:{part}"
+        wb.add_geom(name=nm, type=box, size=[lx, 0.05, corridor.height / 2],
+                    pos=[cx, sgn * (corridor.width / 2 + 0.05), corridor.height / 2], material="side")
+        wall_names[nm] = part + "-wall"
+    if corridor.ceiling:
+        wb.add_geom(name="corridor:ceiling", type=box, size=[lx, corridor.width / 2, 0.05],
+                    pos=[cx, 0, corridor.height + 0.05], material="side")
+        wall_names["corridor:ceiling"] = "ceiling"
+    for wall in corridor.walls:
+        for nm in _add_wall(spec, corridor, wall, frames=frames):
+            wall_names[nm] = wall.name
+    return wall_names
 
 
 def _attach_replicas(spec: mujoco.MjSpec, child: mujoco.MjSpec, positions: np.ndarray) -> None:
@@ -393,7 +401,8 @@ def _add_wall(spec: mujoco.MjSpec, corridor: Corridor, wall: Wall, frames: bool 
         poly = opening_polygon(op)
         for j in range(4):
             (ya, za), (yb, zb) = poly[j], poly[(j + 1) % 4]
-            wb.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[wall.x - half_t - 0.01, ya, za, wall.x - half_t - 0.01, yb, zb],
+            x = wall.x - half_t - 0.01
+            wb.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[x, ya, za, x, yb, zb],
                         size=[0.03, 0, 0], material="frame", contype=0, conaffinity=0, group=1)
     return names
 

@@ -59,6 +59,14 @@ def maneuver_phase(sc, t: float) -> str:
     return "take-off" if t < keys[0].t else "final"
 
 
+def halo_radii(drone_radius: float) -> tuple[float, float]:
+    """Radii (m) of a drone's halo and of its target's ghost: 2.5 times and once the drone's
+    horizontal radius (m), at most 0.45 m and 0.12 m. The halo shows a small drone in a long
+    corridor; scaled with the drone, the halos of a small drone's close formation (the lab's
+    Crazyflies 0.36 m apart) stay apart."""
+    return min(0.45, 2.5 * drone_radius), min(0.12, drone_radius)
+
+
 class Painter:
     """Draws one frame of the run: the cameras' views with the overlay geometry, then the text,
     and records what each view showed (camera, bounding box in frame, drone pixels)."""
@@ -92,6 +100,7 @@ class Painter:
         self.fm, self.n = fm, fm.n
         self.edges = [(i, j) for i in fm.followers for j in fm.neighbors[i]]
         self.halo = [self.HALO_LEADER if i in fm.leaders else self.HALO_FOLLOWER for i in range(fm.n)]
+        self.halo_radius, self.ghost_radius = halo_radii(sim.drone.radius)
         self.font = _font(max(12, job.height // 30))
         self.small = _font(max(10, job.height // 22))
         self.legend = self._legend()
@@ -152,7 +161,8 @@ class Painter:
         who = f"{self.sim.sc.name}: {len(fm.leaders)} leaders (halo)"
         legend = [(who, rgb(self.HALO_LEADER))]
         legend += [(f"{len(fm.followers)} followers (halo)", rgb(self.HALO_FOLLOWER))] if fm.followers else []
-        return legend + [("sphere: planner target", rgb(self.GHOST)), ("arrows: neighbour graph, j -> i", rgb(self.EDGE))]
+        return legend + [("sphere: planner target", rgb(self.GHOST)),
+                         ("arrows: neighbour graph, j -> i", rgb(self.EDGE))]
 
     def snapshot(self):
         """Copy what this frame shows before the physics thread moves on: (drone positions, targets,
@@ -284,10 +294,11 @@ class Painter:
             scn.ngeom += 1
             return scn.geoms[scn.ngeom - 1]
 
+        halo, ghost = [self.halo_radius, 0, 0], [self.ghost_radius, 0, 0]
         for i, p in enumerate(pos):
-            mj.mjv_initGeom(add(), mj.mjtGeom.mjGEOM_SPHERE, [0.45, 0, 0], p, eye, self.halo[i])
+            mj.mjv_initGeom(add(), mj.mjtGeom.mjGEOM_SPHERE, halo, p, eye, self.halo[i])
         for p in targets:
-            mj.mjv_initGeom(add(), mj.mjtGeom.mjGEOM_SPHERE, [0.12, 0, 0], p, eye, self.GHOST)
+            mj.mjv_initGeom(add(), mj.mjtGeom.mjGEOM_SPHERE, ghost, p, eye, self.GHOST)
         trail, k_len = self.trail, self.trail_len
         # mjv_connector sets only the shape: mjv_initGeom first, or the geom keeps whatever material
         # and texture ids its slot held (MuJoCo then crashed in settexture, now and then)

@@ -23,10 +23,10 @@ import numpy as np
 
 from .. import scenario as scen
 from ..errors import UsageError
-from ..planning.targets import formation_error
+from ..planning.targets import desired_positions, formation_error
 from .painter import maneuver_phase
 
-__all__ = ["DISPLAY_HZ", "Contact3", "Replay", "Verdict", "load_run", "replay_from_result"]
+__all__ = ["DISPLAY_HZ", "Contact3", "Replay", "Verdict", "load_run", "replay_from_result", "replay_of_scenario"]
 
 DISPLAY_HZ = 30.0   # frames per second of the view, at most
 
@@ -57,7 +57,7 @@ class Replay:
     """A run's frames at the display rate (F frames, N drones or agents)."""
 
     name: str
-    kind: str                        # "physics", "planner" or "track"
+    kind: str                        # "physics", "planner", "track" or "live" (a scenario not flown yet)
     t: np.ndarray                    # (F,) s, paper time
     pos: np.ndarray | None           # (F, N, 3) m, drone centres (None: planner-only)
     quat: np.ndarray | None          # (F, N, 4) MuJoCo (w, x, y, z) attitudes (None: level)
@@ -186,3 +186,16 @@ def replay_from_result(result) -> Replay:
     log["contacts"] = np.array([[c.t, c.drone, -1 if c.other_drone is None else c.other_drone]
                                 for c in result.contacts], dtype=float).reshape(-1, 3)
     return _from_physics(result.scenario, log, result.metrics, result.scenario.name)
+
+
+def replay_of_scenario(sc) -> Replay:
+    """The static part of a flight not flown yet (the live view's scene): the corridor, the drone
+    model, the formation's leaders and graph, and one frame, the planner's first targets (N, 3) m
+    at ``sc.t_start``, where the drones are drawn until the flight poses them."""
+    fm = sc.formation
+    t = np.array([sc.t_start], dtype=float)
+    first = sc.length_scale * desired_positions(fm, sc.schedule, t, 0)[0] + [0.0, 0.0, sc.altitude]
+    return Replay(name=sc.name, kind="live", t=t, pos=first.copy(), quat=None, targets=first, error=None,
+                  phase=(maneuver_phase(sc, sc.t_start),), leaders=tuple(fm.leaders),
+                  edges=tuple((i, j) for i in fm.followers for j in fm.neighbors[i]), corridor=sc.corridor,
+                  drone=Path(sc.drone))

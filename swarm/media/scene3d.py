@@ -17,6 +17,7 @@ import numpy as np
 import trimesh
 
 from ..world.walls import opening_polygon, wall_pieces
+from .painter import halo_radii
 
 __all__ = ["FOLLOWER", "GHOST", "LEADER", "Stage", "corridor_meshes", "drone_mesh"]
 
@@ -122,27 +123,32 @@ class Stage:
         self.server, self.replay = server, replay
         scene = server.scene
         scene.set_up_direction("+z")
-        scene.configure_default_lights()
+        scene.world_axes.visible = False  # the corridor shows the way
+        scene.configure_default_lights(cast_shadow=False)  # shadows and the image-based light cost software
+        scene.configure_environment_map(None)              # WebGL most of a frame, and wash out the colours
         n = replay.n
         self.colors = np.array([LEADER if i in replay.leaders else FOLLOWER for i in range(n)], np.uint8)
         if replay.corridor is not None:
             self._corridor(replay.corridor)
-        if replay.pos is not None:
+        if replay.pos is not None and len(replay.pos) > 1:
             self._paths(replay.pos)
         first = replay.pos[0] if replay.pos is not None else replay.targets[0]
-        self.drones = None
+        self.drones, (halo_r, ghost_r) = None, (0.45, 0.12)
         if replay.pos is not None:
+            from ..world.drone import load_drone  # MuJoCo: only where a drone is drawn
             verts, faces = drone_mesh(replay.drone)
+            halo_r, ghost_r = halo_radii(load_drone(replay.drone).radius)
             self.drones = scene.add_batched_meshes_simple(
                 "/drones", verts, faces, batched_wxyzs=self._wxyz(0), batched_positions=first,
                 batched_colors=self.colors, lod="off")
-            halo = trimesh.creation.icosphere(subdivisions=2, radius=0.45)  # the drone is 0.57 m in a long corridor
+            halo = trimesh.creation.icosphere(subdivisions=2, radius=halo_r)
             self.halos = scene.add_batched_meshes_simple(
                 "/drones-halo", halo.vertices, halo.faces, batched_wxyzs=np.tile([1.0, 0, 0, 0], (n, 1)),
-                batched_positions=first, batched_colors=self.colors, opacity=0.45, lod="off", cast_shadow=False)
+                batched_positions=first, batched_colors=self.colors, opacity=0.6, lod="off", cast_shadow=False,
+                receive_shadow=False)
         self.ghosts = None
         if replay.targets is not None:
-            ball = trimesh.creation.icosphere(subdivisions=1, radius=0.35 if replay.pos is None else 0.12)
+            ball = trimesh.creation.icosphere(subdivisions=1, radius=0.35 if replay.pos is None else ghost_r)
             ghost_colors = self.colors if replay.pos is None else np.tile(np.array(GHOST, np.uint8), (n, 1))
             self.ghosts = scene.add_batched_meshes_simple(
                 "/targets", ball.vertices, ball.faces, batched_wxyzs=np.tile([1.0, 0, 0, 0], (n, 1)),
@@ -150,7 +156,8 @@ class Stage:
                 opacity=0.45 if replay.pos is not None else None, lod="off", cast_shadow=False)
         self.graph = None
         if replay.edges:
-            self.graph = scene.add_line_segments("/graph", self._edges(first), colors=EDGE, line_width=2.0)
+            self.graph = scene.add_line_segments("/graph", self._edges(first), colors=EDGE, thickness=2.0,
+                                                 thickness_units="screen")
         self.shown_contacts = 0
 
     def _corridor(self, corridor) -> None:
@@ -163,7 +170,7 @@ class Stage:
             for op in wall.openings:
                 ring = np.column_stack([np.full(4, wall.x - wall.thickness / 2 - 0.02), opening_polygon(op)])
                 scene.add_line_segments(f"/openings/{op.name}/frame", np.stack([ring, np.roll(ring, -1, 0)], 1),
-                                        colors=FRAME, line_width=4.0)
+                                        colors=FRAME, thickness=4.0, thickness_units="screen")
                 v = verdict.get(op.name)
                 text = op.name if v is None else \
                     f"{op.name}: {'passed' if v.passed else 'BLOCKED'} ({v.through}/{v.n} through)"
@@ -173,7 +180,8 @@ class Stage:
     def _paths(self, pos: np.ndarray) -> None:
         segs = np.concatenate([_path_segments(pos[:, i]) for i in range(pos.shape[1])])
         cols = np.concatenate([np.tile(self.colors[i], (len(pos) - 1, 2, 1)) for i in range(pos.shape[1])])
-        self.server.scene.add_line_segments("/trails", segs.astype(np.float32), colors=cols, line_width=1.0)
+        self.server.scene.add_line_segments("/trails", segs.astype(np.float32), colors=cols, thickness=1.0,
+                                            thickness_units="screen")
 
     def _wxyz(self, k: int) -> np.ndarray:
         q = self.replay.quat

@@ -26,7 +26,8 @@ import numpy as np
 
 from ..errors import UsageError
 from ..io import atomic_path
-from .replay import DISPLAY_HZ, Replay, load_run, replay_from_result
+from .painter import maneuver_phase
+from .replay import DISPLAY_HZ, Replay, load_run, replay_from_result, replay_of_scenario
 from .scene3d import Stage
 
 __all__ = ["LiveView", "PAGE_JS", "replay_html", "view_command", "write_replay", "write_result_replay"]
@@ -52,23 +53,20 @@ def _framing(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _presets(r: Replay) -> dict:
-    """Page data: camera presets (eye, target) and the chase offset, in world metres."""
+    """Page data: camera presets (eye, target) and the offsets (m) from the swarm's centre of the
+    two views that follow it ("chase": behind and above; "top": straight down, x to the right)."""
     pts = r.points()
     views = {"swarm": [p.tolist() for p in _framing(pts[0])]}
-    everything = pts.reshape(-1, 3)
     if r.corridor is not None:
-        c = r.corridor
-        cx, length = (c.x_min + c.x_max) / 2, c.x_max - c.x_min
-        views["top"] = [[cx, 0.0, max(length, c.width) * 0.9], [cx + 0.01, 0.0, 0.0]]
-        for w in c.walls:
+        for w in r.corridor.walls:
             for op in w.openings:
                 views[op.name] = [[w.x + 9.0, op.y + 2.0, op.z + 2.0], [w.x - 2.0, op.y, op.z]]
-    else:
-        lo, hi = everything.min(axis=0), everything.max(axis=0)
-        centre = (lo + hi) / 2
-        views["top"] = [[centre[0], centre[1], centre[2] + max(hi - lo) * 1.5 + 5.0], [centre[0] + 0.01, *centre[1:]]]
-    extent = float(np.max(np.ptp(pts, axis=1))) if pts.shape[1] > 1 else 1.0
-    return {"views": views, "chase": [-(extent + 6.0), 0.0, 0.4 * extent + 2.0]}
+    extent = max(float(np.max(np.ptp(pts, axis=1))), 1.0)
+    drones = r.pos if r.pos is not None else r.targets
+    across = max(float(np.median(np.ptp(drones[..., 1], axis=1))), 2.0)  # the formation's usual width, m
+    top = across / (0.8 * 2 * np.tan(FOV / 2)) + 2.0  # that width spans 80 % of the picture's height
+    return {"views": views, "follow": {"chase": [-(extent + 6.0), 0.0, 0.4 * extent + 2.0],
+                                       "top": [0.0, -0.01 * top, top]}}
 
 
 def _hud_position(r: Replay, k: int) -> np.ndarray:
@@ -103,7 +101,7 @@ def replay_html(r: Replay) -> str:
     finally:
         with _quiet():
             server.stop()
-    data = json.dumps({"name": r.name, "hud": HUD, **_presets(r)})
+    data = json.dumps({"name": r.name, "hud": HUD, "t0": float(r.t[0]), **_presets(r)})
     script = f"<script>window.__SWARM_VIEW__={data};{PAGE_JS}</script>"
     return page.replace("</body>", script + "</body>", 1)
 
@@ -169,42 +167,56 @@ class LiveView:
 
     ``replay``: the run's static part (corridor, drone model, formation); its frames are not shown,
     :meth:`observe` poses the scene. ``port``: the port asked for; when it is taken the next free
-    one is used, and the URL printed once says which. Use as a context manager, or call :meth:`close`.
+    one is used, and the URL printed once says which. ``speed``: the pace, times real time. Use as
+    a context manager (the server stops on leaving it, an exception or Ctrl-C included), or call
+    :meth:`close`. The server's threads are daemons: they never keep the process alive.
     """
 
-    def __init__(self, replay: Replay, port: int = 8080, speed: float = 1.0, stream=None):
+    def __init__(self, replay: Replay, port: int = 8080, speed: float = 1.0, stream=None, scenario=None):
         import viser
         if not 0 < port < 65536:
-            raise UsageError(f"--port {port}: choose a port in 1..65535")
-        if speed <= 0:
+            raise UsageError(f"--view {port}: choose a port in 1..65535")
+        if not speed > 0:
             raise UsageError(f"speed {speed:g}: give a positive factor of real time")
-        self.replay, self.speed = replay, speed
+        self.replay, self.speed, self.scenario = replay, speed, scenario
         with _quiet():
             self.server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
-        self.url = f"http://127.0.0.1:{self.server.get_port()}"
-        self.stage = Stage(self.server, replay)
-        eye, target = _framing(replay.points()[0])
-        self.server.initial_camera.position, self.server.initial_camera.look_at = tuple(eye), tuple(target)
-        self.hud = self.server.gui.add_markdown("waiting for the first step")
-        self._controls(_presets(replay))
+        try:
+            self.url = f"http://127.0.0.1:{self.server.get_port()}"
+            self.stage = Stage(self.server, replay)
+            eye, target = _framing(replay.points()[0])
+            self.server.initial_camera.position, self.server.initial_camera.look_at = tuple(eye), tuple(target)
+            self.hud = self.server.gui.add_markdown("waiting for the first step")
+            self._controls(_presets(replay))
+        except BaseException:
+            self.close()
+            raise
         self._t0_wall = self._t0_sim = None
         self._last_shown = -np.inf
-        print(f"live view: {self.url}", file=stream or sys.stdout, flush=True)
+        taken = "" if self.server.get_port() == port else f" (port {port} is in use)"
+        print(f"live view: {self.url}{taken}", file=stream or sys.stdout, flush=True)
+
+    @classmethod
+    def for_scenario(cls, sc, port: int = 8080, speed: float = 1.0, stream=None) -> LiveView:
+        """The live view of a scenario about to be flown: its corridor, drone model and formation,
+        before any step (``swarm run --view``, ``swarm.fly(sc, view=...)``)."""
+        return cls(replay_of_scenario(sc), port=port, speed=speed, stream=stream, scenario=sc)
 
     def _controls(self, presets: dict) -> None:
         gui = self.server.gui
-        self.chase = gui.add_checkbox("chase camera", False)
-        for name, (eye, target) in presets["views"].items():
-            button = gui.add_button(f"view: {name}")
+        self.views, self.follow = presets["views"], presets["follow"]
+        self.camera = gui.add_dropdown("camera", tuple(self.views) + tuple(self.follow), initial_value="swarm")
 
-            @button.on_click
-            def _(event, eye=eye, target=target) -> None:
-                self.chase.value = False
-                event.client.camera.position, event.client.camera.look_at = tuple(eye), tuple(target)
-        self.chase_offset = np.array(presets["chase"])
+        @self.camera.on_update
+        def _(_event) -> None:
+            if self.camera.value in self.views:
+                eye, target = self.views[self.camera.value]
+                for client in self.server.get_clients().values():
+                    client.camera.position, client.camera.look_at = tuple(eye), tuple(target)
+        self.layers = {}  # label: its checkbox
         for label, handle in (("targets", self.stage.ghosts), ("neighbour graph", self.stage.graph)):
             if handle is not None:
-                box = gui.add_checkbox(f"show {label}", True)
+                box = self.layers[label] = gui.add_checkbox(f"show {label}", True)
                 box.on_update(lambda _e, h=handle, b=box: setattr(h, "visible", b.value))
 
     def observe(self, t: float, pos: np.ndarray, quat: np.ndarray, targets: np.ndarray) -> None:
@@ -222,16 +234,21 @@ class LiveView:
         self._last_shown = t
         pos, quat, targets = (np.asarray(a, dtype=float) for a in (pos, quat, targets))
         self.stage.pose(pos, quat, targets)
-        self.hud.content = f"**t = {t:.2f} s**"
-        if self.chase.value:
-            centre = pos.mean(axis=0)
+        phase = "" if self.scenario is None else f"   {maneuver_phase(self.scenario, t)}"
+        err = float(np.linalg.norm(pos - targets, axis=1).max())
+        self.hud.content = f"**{self.replay.name}   t = {t:.2f} s**{phase}   tracking error {err:.3f} m"
+        offset = self.follow.get(self.camera.value)
+        if offset is not None:
+            centre = np.array([*pos[:, :2].mean(axis=0), pos[:, 2].max()])
             for client in self.server.get_clients().values():
-                client.camera.position, client.camera.look_at = tuple(centre + self.chase_offset), tuple(centre)
+                client.camera.position, client.camera.look_at = tuple(centre + offset), tuple(centre)
 
     def close(self) -> None:
-        """Stop the server (its threads end; the port is freed)."""
-        with _quiet():
-            self.server.stop()
+        """Stop the server (its threads end; the port is freed). Safe to call twice."""
+        server, self.server = getattr(self, "server", None), None
+        if server is not None:
+            with _quiet():
+                server.stop()
 
     def __enter__(self) -> LiveView:
         return self

@@ -43,7 +43,7 @@ from scipy.spatial import Delaunay, QhullError, cKDTree
 
 from .formation import FormationError
 
-__all__ = ["FormationGraph", "formation_graph", "MAX_CONDITION", "METHODS"]
+__all__ = ["FormationGraph", "formation_graph", "omega_ff_condition", "MAX_CONDITION", "METHODS"]
 
 MAX_CONDITION = 1e10   # kappa_1(Omega_ff) above which a formation is refused as not localizable
 METHODS = ("delaunay", "knn")
@@ -126,7 +126,7 @@ def formation_graph(nominal: np.ndarray, leaders: Sequence[int], method: str = "
         cols += [int(i), *nb]
         vals += [float(w.sum()), *(-w)]
     omega_f = sp.csr_matrix((vals, (rows, cols)), shape=(len(follow), n))
-    cond = _condition(omega_f[:, follow].tocsc())
+    cond = omega_ff_condition(omega_f[:, follow])
     if not cond <= MAX_CONDITION:
         raise FormationError(
             f"formation is not localizable: Omega_ff of the {method} graph is "
@@ -222,10 +222,12 @@ def _weights(r: np.ndarray, i: int, nb: np.ndarray, scale: float) -> np.ndarray:
     return np.clip(w, 0.0, None) / np.clip(w, 0.0, None).sum()
 
 
-def _condition(omega_ff: sp.csc_matrix) -> float:
-    """kappa_1 = ||Omega_ff||_1 ||Omega_ff^-1||_1; inf if singular. Exact (dense) up to
+def omega_ff_condition(omega_ff: np.ndarray | sp.spmatrix) -> float:
+    """kappa_1 = ||Omega_ff||_1 ||Omega_ff^-1||_1 of a follower block (n_f, n_f), dense or sparse;
+    inf if singular. Exact (dense) up to
     ``_DENSE_UP_TO`` followers, above that the inverse's norm is estimated from the sparse LU
     (``onenormest``, t = 4: a lower bound, exact in most cases)."""
+    omega_ff = sp.csc_matrix(omega_ff)
     m = omega_ff.shape[0]
     if m <= _DENSE_UP_TO:
         c = float(np.linalg.cond(omega_ff.toarray(), 1))

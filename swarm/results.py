@@ -101,7 +101,7 @@ class FlightResult:
     def view(self, path: str | os.PathLike) -> Path:
         """Write this flight's interactive 3-D replay as one HTML file that opens offline; its path."""
         from .media.view import write_result_replay
-        return write_result_replay(self, path)
+        return write_result_replay(self, Path(path))
 
 
 def _doc(text: str):

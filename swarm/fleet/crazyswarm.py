@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UsageError
+from ..scenario import Scenario
 from ..io import atomic_path
 from .lab import CRAZYFLIE, DroneClass
 from .polynomials import DEGREE, MAX_PIECES, FitTolerance, Trajectory, fit_reference
@@ -49,7 +50,7 @@ class _Run:
     """What the export reads of a run: its scenario, the log's times (T,) s and the drones'
     references ``ref_pos``, ``ref_vel`` (T, N, 3), whether it passed, and a label for messages."""
 
-    scenario: object
+    scenario: Scenario
     t: np.ndarray
     ref_pos: np.ndarray
     ref_vel: np.ndarray

@@ -150,7 +150,7 @@ class Rig:
 
     def __init__(self, view: View, aspect: float, walls=(), bounds=(), tau: float = 1.0):
         self.view, self.aspect, self.walls, self.bounds, self.tau = view, aspect, tuple(walls), tuple(bounds), tau
-        self.distance = None
+        self.distance: float | None = None
 
     def target(self, points: np.ndarray, bounds=()) -> tuple[np.ndarray, float]:
         """The look-at point and the distance that frame ``points`` now (no smoothing)."""

@@ -26,6 +26,7 @@ import time as _time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,9 @@ from ..progress import progress_bar
 from ..threads import single_blas_thread
 from .painter import Painter, graph_segments
 from .visibility import MIN_PIXELS, Visibility, visibility_lines
+
+if TYPE_CHECKING:
+    from ..scenario import Scenario
 
 __all__ = ["check_options", "graph_segments", "render_scenario", "visibility_lines", "Visibility", "CAMERAS",
            "GRID", "MIN_PIXELS"]
@@ -50,7 +54,7 @@ MEASURES_PER_S = 3      # segmentation passes per second of video, by default (e
 class _Job:
     """One video: the scenario and the drawing options, run in a fresh worker process."""
 
-    sc: object
+    sc: Scenario
     make_sim: Callable    # scenario -> SwarmSim (swarm.build.make_sim), run in the worker
     width: int
     height: int
@@ -186,7 +190,8 @@ def _render_frames(job: _Job, reports) -> dict:
                 continue
             k = f - f0
             measure = job.measure_every > 0 and k % job.measure_every == 0
-            writer.append_data(painter.frame(shots, *snapshot, measure=measure))
+            pos, targets, t, err = snapshot
+            writer.append_data(painter.frame(shots, pos, targets, t, err, measure=measure))
             if k % 10 == 0 or f == n_total - 1:
                 reports.put(k + 1)
     return painter.visibility()
@@ -204,7 +209,8 @@ class _GifWriter:
     """GIF for embedding: frames quantised to a 64-colour palette, written by Pillow at the end."""
 
     def __init__(self, path: Path, fps: int):
-        self.path, self.fps, self.frames = path, fps, []
+        self.path, self.fps = path, fps
+        self.frames: list[Image.Image] = []
 
     def __enter__(self):
         return self

@@ -181,11 +181,11 @@ class Schedule:
         self._sint = self._s.integ()
         self._sder = [self._s.deriv(j) if j else self._s for j in range(self.smoothness + 3)]
         # translation at each key: exact integral of the blended velocity
-        b = [np.asarray(start_translation, dtype=float)]
+        shifts = [np.asarray(start_translation, dtype=float)]
         for k0, k1 in zip(keyframes, keyframes[1:]):
             h = k1.t - k0.t
-            b.append(b[-1] + h * k0.velocity + (k1.velocity - k0.velocity) * h * self._sint(1.0))
-        self._b = np.array(b)
+            shifts.append(shifts[-1] + h * k0.velocity + (k1.velocity - k0.velocity) * h * self._sint(1.0))
+        self._b = np.array(shifts)
         # relative rotations between consecutive keys (axis, angle)
         self._rel = [_log_so3(k0.rotation.T @ k1.rotation) for k0, k1 in zip(keyframes, keyframes[1:])]
 

@@ -186,7 +186,10 @@ class Planner:
         self.c1, self.c2 = gains.c1, gains.c2
         self.Cpinv = np.linalg.pinv(C)
         # coupling matrix in internal column order
-        W = (fm.omega_hat if config.law == "follower1" else fm.omega_bar)[:, self.order]
+        coupling = fm.omega_hat if config.law == "follower1" else fm.omega_bar
+        if coupling is None:
+            raise PlannerError(f"law {config.law}: the follower matrix has no coupling matrix for it")
+        W = coupling[:, self.order]
         self._Wff = W[:, self.nl:]
         y0 = X0 @ self.Ct
         eta0 = y0 @ self.Cpinv.T  # observers start from the first measurement
@@ -206,12 +209,13 @@ class Planner:
         self._no_sigma, self._no_comm = np.zeros((self.nf, 3)), (np.zeros((0, 3 * m)), np.zeros((0, q)))
         self.s = np.concatenate(parts)
         self._t_base, self._k = self.t, 0  # t = t_base + k dt (no drift over long runs)
-        self._refs, self._ref_k0 = None, 0
+        self._refs: tuple[np.ndarray, np.ndarray] | None = None
+        self._ref_k0 = 0
         self.u = np.zeros((self.n, 3))
         self.sigma = np.zeros((self.nf, 3))  # switching value of the last step (c2 sigma is applied)
         self.relay_pivots_max = 0            # implicit: most pivoting iterations one step needed
         self.relay_unconverged = 0           # implicit: steps whose relay problem was not solved
-        self.comm = None
+        self.comm: CommChannel | None = None
         if config.packet_loss > 0 or config.comm_delay > 0:
             if config.law == "followerr":
                 raise PlannerError("communication faults apply to the laws follower, follower1 and rea")
@@ -231,6 +235,7 @@ class Planner:
         (3, nl, 3) and the held measurement noise (n, q) of step k."""
         self._ensure_chunk(k)
         j = k - self._ref_k0
+        assert self._refs is not None  # computed by _ensure_chunk
         rho, noise = self._refs
         return rho[2 * j: 2 * j + 3], noise[j]
 
@@ -286,6 +291,7 @@ class Planner:
         and of the innovation C eta - y)."""
         X, eta = self._split(s)
         y = X @ self.Ct + noise
+        assert self.comm is not None  # called only with communication faults on
         d = self.comm.step(self._packets(X, eta, y))
         m3 = 3 * self.m
         if self.config.law == "rea":

@@ -64,7 +64,7 @@ def _room_at_the_start(sc: Scenario, drone: DroneModel, start: np.ndarray) -> No
     each other. (Later in the maneuver, drones that meet are a flight's contacts, not bad input.)"""
     from scipy.spatial import cKDTree
     reach = 2 * max(drone.bounding_radius, drone.radius)
-    pairs = cKDTree(start).query_pairs(reach, output_type="ndarray") if len(start) > 1 else ()
+    pairs = cKDTree(start).query_pairs(reach, output_type="ndarray") if len(start) > 1 else np.zeros((0, 2), int)
     if len(pairs):
         i, j = (int(v) for v in pairs[0])
         gap = float(np.linalg.norm(start[i] - start[j]))

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import report
+from . import report, rules
 from .io import atomic_path, output_dir, write_json, write_npz
 from .scenario import Scenario, to_toml
 from .world.records import Contact, FlightMetrics, JsonRecord, Passage
@@ -85,7 +85,7 @@ class FlightResult:
 
     def save(self, directory: str | os.PathLike) -> Path:
         """Write ``metrics.json``, ``log.npz`` and the scenario as flown (``scenario.toml``)."""
-        out = output_dir(directory)
+        out = output_dir(rules.path_arg(directory, "directory"))
         log = dict(self.log)
         log["contacts"] = np.array([[c.t, c.drone, -1 if c.other_drone is None else c.other_drone]
                                     for c in self.contacts], dtype=float).reshape(-1, 3)
@@ -100,8 +100,9 @@ class FlightResult:
 
     def view(self, path: str | os.PathLike) -> Path:
         """Write this flight's interactive 3-D replay as one HTML file that opens offline; its path."""
+        out = rules.path_arg(path, "path")
         from .media.view import write_result_replay
-        return write_result_replay(self, Path(path))
+        return write_result_replay(self, out)
 
 
 def _doc(text: str):
@@ -174,7 +175,7 @@ class PlanResult:
 
     def save(self, directory: str | os.PathLike) -> Path:
         """Write ``metrics.json``, ``trajectory.npz`` and ``scenario.toml``."""
-        out = output_dir(directory)
+        out = output_dir(rules.path_arg(directory, "directory"))
         fm = self.scenario.formation
         write_npz(out / "trajectory.npz", t=self.t, states=self.states, inputs=self.inputs, switching=self.switching,
                   reference=self.reference, leaders=np.array(fm.leaders), followers=np.array(fm.followers))

@@ -59,11 +59,18 @@ def test_narrow_slit_override_fails_with_the_slit_named(narrow):
 
 
 def test_a_formation_squeezed_onto_itself_reports_every_drone_pair_once():
-    """The paper's shape at 1.2 % of its size (7 cm between the nearest drones): every pair of the
-    7 drones touches at the first physics step. Each pair is one contact, lower index first, at
+    """The paper's shape at 1.2 % of its size (7 cm between the nearest drones): swarm.fly refuses
+    it; flown anyway, every pair of the 7 drones touches at the first physics step. Each pair is one contact, lower index first, at
     that step's time; the flight fails and its summary counts them."""
     sc = swarm.load_scenario("paper", overrides={"world.length_scale": 0.012, "duration": 0.2})
-    res = swarm.fly(sc)
+    with pytest.raises(swarm.ScenarioError, match=r"world\.length_scale: drones \d and \d start 0\.\d+ m apart"):
+        swarm.fly(sc)  # the pre-flight check refuses drones that start inside each other
+    from swarm.build import make_sim  # the loop itself, past the pre-flight check, records them
+    from swarm.results import FlightResult
+    from swarm.world.loop import simulate
+    sim = make_sim(sc, visual=False)
+    flight = simulate(sim)
+    res = FlightResult(scenario=sc, metrics=flight.metrics, log=flight.log)
     pairs = [(c.drone, c.other_drone) for c in res.drone_contacts]
     assert sorted(pairs) == [(i, j) for i in range(7) for j in range(i + 1, 7)]
     ts = {c.t for c in res.drone_contacts}

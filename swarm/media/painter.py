@@ -109,7 +109,7 @@ class Painter:
         self.trail = np.repeat(pos0[:, None, :], self.trail_len, axis=1)  # (n, K, 3), newest last
         self.vel = np.zeros_like(pos0)
         self._cameras(mujoco)
-        self.rec = {v: ([], [], [], []) for v in job.cams}  # camera, bbox inside, measured frame, pixels
+        self.rec: dict[str, tuple[list, list, list, list]] = {v: ([], [], [], []) for v in job.cams}  # camera, bbox inside, measured frame, pixels
         self.drawn = 0
 
     def _cameras(self, mujoco) -> None:
@@ -118,7 +118,7 @@ class Painter:
         from ..world.walls import opening_polygon
         model, scene, job, corridor = self.model, self.sim.scene, self.job, self.sim.sc.corridor
         names = [w.name for w in corridor.walls] if corridor is not None else []
-        geoms = {}
+        geoms: dict[str, list[int]] = {}
         for g, name in scene.wall_of_geom.items():
             geoms.setdefault(name, []).append(g)
         boxes = []

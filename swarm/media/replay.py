@@ -73,7 +73,13 @@ class Replay:
 
     @property
     def n(self) -> int:
-        return (self.pos if self.pos is not None else self.targets).shape[1]
+        return self.drones().shape[1]
+
+    def drones(self) -> np.ndarray:
+        """(T, N, 3) what stands for the drones: their positions, or the targets of a planner-only run."""
+        out = self.pos if self.pos is not None else self.targets
+        assert out is not None  # a replay has one or the other
+        return out
 
     @property
     def error_label(self) -> str:

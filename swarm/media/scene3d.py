@@ -61,6 +61,7 @@ def drone_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if not parts:
         parts = [trimesh.creation.box(extents=(0.3, 0.3, 0.05))]
     mesh = trimesh.util.concatenate(parts)
+    assert isinstance(mesh, trimesh.Trimesh)
     return np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32)
 
 
@@ -101,7 +102,9 @@ def corridor_meshes(corridor) -> list[tuple[str, trimesh.Trimesh, tuple[int, int
     for wall in corridor.walls:
         pieces = [_prism(p.corners(), wall.x, wall.thickness) for p in wall_pieces(wall, -w / 2, w / 2, h)]
         if pieces:
-            out.append((f"wall-{wall.name}", trimesh.util.concatenate(pieces), WALL, 0.85))
+            whole = trimesh.util.concatenate(pieces)
+            assert isinstance(whole, trimesh.Trimesh)
+            out.append((f"wall-{wall.name}", whole, WALL, 0.85))
     return out
 
 
@@ -207,8 +210,9 @@ class Stage:
             self.halos.batched_positions = pos
         if self.ghosts is not None and targets is not None:
             self.ghosts.batched_positions = targets
-        if self.graph is not None:
-            self.graph.points = self._edges(pos if pos is not None else targets)
+        shown = pos if pos is not None else targets
+        if self.graph is not None and shown is not None:
+            self.graph.points = self._edges(shown)
 
     def contact(self, c) -> None:
         """A contact's marker and label, from now on."""

@@ -62,7 +62,7 @@ def _presets(r: Replay) -> dict:
             for op in w.openings:
                 views[op.name] = [[w.x + 9.0, op.y + 2.0, op.z + 2.0], [w.x - 2.0, op.y, op.z]]
     extent = max(float(np.max(np.ptp(pts, axis=1))), 1.0)
-    drones = r.pos if r.pos is not None else r.targets
+    drones = r.drones()
     across = max(float(np.median(np.ptp(drones[..., 1], axis=1))), 2.0)  # the formation's usual width, m
     top = across / (0.8 * 2 * np.tan(FOV / 2)) + 2.0  # that width spans 80 % of the picture's height
     return {"views": views, "follow": {"chase": [-(extent + 6.0), 0.0, 0.4 * extent + 2.0],
@@ -191,7 +191,8 @@ class LiveView:
         except BaseException:
             self.close()
             raise
-        self._t0_wall = self._t0_sim = None
+        self._t0_wall: float | None = None
+        self._t0_sim = 0.0
         self._last_shown = -np.inf
         taken = "" if self.server.get_port() == port else f" (port {port} is in use)"
         print(f"live view: {self.url}{taken}", file=stream or sys.stdout, flush=True)
@@ -217,7 +218,7 @@ class LiveView:
         for label, handle in (("targets", self.stage.ghosts), ("neighbour graph", self.stage.graph)):
             if handle is not None:
                 box = self.layers[label] = gui.add_checkbox(f"show {label}", True)
-                box.on_update(lambda _e, h=handle, b=box: setattr(h, "visible", b.value))
+                box.on_update(_visibility_toggle(handle, box))
 
     def observe(self, t: float, pos: np.ndarray, quat: np.ndarray, targets: np.ndarray) -> None:
         """Pose the scene at paper time ``t`` (s): drones at ``pos`` (N, 3) m with attitudes ``quat``
@@ -245,7 +246,8 @@ class LiveView:
 
     def close(self) -> None:
         """Stop the server (its threads end; the port is freed). Safe to call twice."""
-        server, self.server = getattr(self, "server", None), None
+        server = getattr(self, "server", None)
+        self.server = None  # type: ignore[assignment]  # closed: no server
         if server is not None:
             with _quiet():
                 server.stop()
@@ -255,3 +257,10 @@ class LiveView:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _visibility_toggle(handle, box):
+    """The callback that shows ``handle`` while ``box`` is ticked."""
+    def toggle(_event) -> None:
+        handle.visible = box.value
+    return toggle

@@ -216,7 +216,8 @@ def _select(tests: list[str], seconds: dict, budget: float) -> list[str]:
 
 
 def summary(files: list[str]) -> str:
-    """Per module: killed over every mutant run (strings counted), and the strings-only share."""
+    """Per module: killed over every mutant run (strings counted), the string-only ones among them,
+    and the mutants not killed."""
     rows = [json.loads(line) for f in files for line in Path(f).read_text().splitlines() if line.strip()]
     lines = []
     for mod in sorted({r["module"] for r in rows}):
@@ -237,9 +238,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--functions", default="", help="comma-separated names: mutants of the functions (classes) named")
     ap.add_argument("--every", type=int, default=1, help="run every k-th mutant of each function")
     ap.add_argument("--offset", type=int, default=0, help="with --every K: start at this one (0..K-1)")
+    ap.add_argument("--strings", action="store_true", help="only the string-only mutants (--every samples them)")
     ap.add_argument("--budget", type=float, default=0, help="stop a mutant's tests after this many s of them (0: all)")
     ap.add_argument("--timeout", type=float, default=600, help="seconds before a mutant counts as a timeout")
-    ap.add_argument("--survivors-of", help="a result file of an earlier run: run only its survivors again")
+    ap.add_argument("--survivors-of", nargs="+", help="result files of earlier runs: run only what they did not kill")
     ap.add_argument("--jit-off", action="store_true", help="run the kernels as Python (their mutants too)")
     ap.add_argument("--work", default="/tmp/swarm-mutation", help="scratch copy of the repository")
     ap.add_argument("--out", default="mutation-results.jsonl")
@@ -266,12 +268,14 @@ def main(argv=None) -> int:
     todo = [m for m in _mutants(mutated)
             if not wanted or any(re.search(rf"(^x_|ǁ){re.escape(w)}(ǁ|$)", m[1]) for w in wanted)]
     if a.survivors_of:
-        rows = [json.loads(line) for line in Path(a.survivors_of).read_text().splitlines() if line.strip()]
+        rows = [json.loads(line) for f in a.survivors_of for line in Path(f).read_text().splitlines() if line.strip()]
         again = {r["mutant"] for r in rows if r["status"] != "killed" and r["module"] == a.module}
         todo = [t for t in todo if t[0] in again]
     seen: dict = {}
     with out.open("a") as f:
         for name, func, strings_only in todo:
+            if a.strings and not strings_only:
+                continue
             seen[func] = seen.get(func, -1) + 1
             if (seen[func] - a.offset) % a.every:
                 continue
@@ -283,7 +287,8 @@ def main(argv=None) -> int:
                 code = _spawn(["-m", "pytest", *tests, *_QUIET, "-x"], work, f"{modname}.{name}", a.timeout)
                 status = {0: "survived", 1: "killed"}.get(code, code if code == "timeout" else f"error {code}")
             row = {"module": a.module, "mutant": name, "function": func, "status": status,
-                   "strings_only": strings_only, "tests": len(tests), "seconds": round(time.perf_counter() - t0, 1)}
+                   "strings_only": strings_only, "tests": len(tests),
+                   "seconds": round(time.perf_counter() - t0, 1)}
             f.write(json.dumps(row) + "\n")
             f.flush()
             print(json.dumps(row), flush=True)

@@ -109,6 +109,27 @@ def test_given_weights_may_be_off_by_a_millionth_of_the_formations_size_times_th
         follower_matrix(r, PAPER_NB, LEADERS, weights={5: [-2.0, 3.0, 1.0 + 1e-4]})
 
 
+def test_in_a_formation_under_a_metre_given_weights_may_be_off_by_a_millionth_of_a_metre():
+    r = PAPER_R * 0.01  # |r| <= 6 cm, sum|w| = 6: the bound is its floor, 1e-6 m
+    follower_matrix(r, PAPER_NB, LEADERS, weights={5: [-2.0, 3.0, 1.0 + 5e-6]})  # residual 6.7e-7 m
+    with pytest.raises(FormationError, match=r"violate .* \(residual 1\.61e-06\)"):
+        follower_matrix(r, PAPER_NB, LEADERS, weights={5: [-2.0, 3.0, 1.0 + 1.2e-5]})
+
+
+@pytest.mark.parametrize("off, spans", [(1e-9, False), (1e-6, True)])
+def test_leaders_within_a_billionth_of_the_formations_size_of_a_plane_are_coplanar(off, spans):
+    """The leaders' affine rank is cut at 1e-9 of the formation's extent (at least 1 m), not at
+    numpy's default (1e-15 of the largest singular value)."""
+    r = PAPER_R.copy()
+    r[:4] = [[0, 0, 0], [6, 0, 0], [0, 6, 0], [6, 6, off]]  # the fourth leader 'off' above the others' plane
+    nb = {4: [0, 1, 2, 3], 5: [0, 1, 2, 3], 6: [0, 1, 2, 3]}
+    if spans:
+        assert follower_matrix(r, nb, LEADERS).leaders == (0, 1, 2, 3)
+    else:
+        with pytest.raises(FormationError, match=r"do not affinely span R\^3 \(they are coplanar\)"):
+            follower_matrix(r, nb, LEADERS)
+
+
 # ----------------------------------------------------------------------------- indices and scale
 def test_the_last_agent_index_is_accepted_and_the_next_one_refused():
     fm = follower_matrix(PAPER_R, PAPER_NB, LEADERS)

@@ -104,25 +104,40 @@ def _gains_key(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, optio
         "versions": [ver(d) for d in ("numpy", "scipy", "cvxpy", "clarabel")]})
 
 
+def _gains_of_entry(arrays: dict, meta: dict, agent: Integrator) -> Gains | None:
+    """The Gains a cache entry holds, or None where it is not a whole, certified one: the five
+    float64 arrays at their shapes and finite, the numbers, every LMI margin negative."""
+    m3, q = 3 * agent.m, agent.C.shape[0]
+    shapes = {"beta": (agent.m,), "L": (m3, q), "K": (3, m3), "H": (m3, m3), "P": (m3, m3)}
+    try:
+        if set(arrays) != set(shapes) or not all(arrays[k].shape == shapes[k] and arrays[k].dtype == np.float64
+                                                 and np.isfinite(arrays[k]).all() for k in shapes):
+            return None
+        margins, details = meta["margins"], meta["details"]
+        numbers = [meta["c1"], meta["c2"], meta["gamma_u"]]
+        if not (isinstance(details, dict) and all(isinstance(v, float) for v in numbers)
+                and all(isinstance(v, float) and v < 0 for v in margins.values())):
+            return None
+    except (KeyError, AttributeError, TypeError):
+        return None
+    return Gains(**{k: arrays[k] for k in _GAIN_ARRAYS}, c1=numbers[0], c2=numbers[1], gamma_u=numbers[2],
+                 margins=margins, details=details)
+
+
 def cached_design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, **options) -> Gains:
     """:func:`design_gains` through the content-addressed cache (:mod:`swarm.cache`).
 
     A hit gives the stored float64 arrays and numbers, bit for bit what solving again gives,
     without importing cvxpy; a miss solves, then stores beta, L, K, H, P, c1, c2, gamma_u, the
     LMI margins and the details. ``options``: design_gains' keywords (poles, decay, zeta, ...)."""
-    opts = {k: (None if v is None else np.asarray(v, dtype=float) if k == "poles" else v) for k, v in options.items()}
-    key = _gains_key(agent, omega_ff, sigma, opts)
+    try:
+        key = _gains_key(agent, omega_ff, sigma, options)
+    except (TypeError, ValueError):  # an input with no exact content (not numbers): solved, not cached
+        return design_gains(agent, omega_ff, sigma, **options)
     hit = load_entry("gains", key)
-    if hit is not None:
-        arrays, meta = hit
-        m3, q = 3 * agent.m, agent.C.shape[0]
-        shapes = {"beta": (agent.m,), "L": (m3, q), "K": (3, m3), "H": (m3, m3), "P": (m3, m3)}
-        if (set(arrays) == set(_GAIN_ARRAYS) and all(arrays[k].shape == shapes[k] and arrays[k].dtype == np.float64
-                                                      and np.isfinite(arrays[k]).all() for k in shapes)
-                and {"c1", "c2", "gamma_u", "margins", "details"} <= set(meta)
-                and all(v < 0 for v in meta["margins"].values())):
-            return Gains(**{k: arrays[k] for k in _GAIN_ARRAYS}, c1=meta["c1"], c2=meta["c2"],
-                         gamma_u=meta["gamma_u"], margins=meta["margins"], details=meta["details"])
+    gains = None if hit is None else _gains_of_entry(*hit, agent)
+    if gains is not None:
+        return gains
     gains = design_gains(agent, omega_ff, sigma, **options)
     store_entry("gains", key, {k: getattr(gains, k) for k in _GAIN_ARRAYS},
                 {"c1": gains.c1, "c2": gains.c2, "gamma_u": gains.gamma_u, "margins": gains.margins,

@@ -101,8 +101,12 @@ def load_entry(kind: str, key: str) -> tuple[dict[str, np.ndarray], dict] | None
 
 def store_entry(kind: str, key: str, arrays: dict[str, np.ndarray], meta: dict) -> bool:
     """Write an entry atomically (a temporary name in the folder, then ``os.replace``). Returns
-    False, writing nothing, where the folder cannot be written."""
+    False, writing nothing, where the folder cannot be written or ``meta`` is not JSON."""
     final = _path(kind, key)
+    try:
+        text = json.dumps(meta, allow_nan=True)
+    except (TypeError, ValueError):  # metadata JSON cannot hold exactly: not stored
+        return False
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".npz", dir=final.parent)
@@ -110,7 +114,7 @@ def store_entry(kind: str, key: str, arrays: dict[str, np.ndarray], meta: dict) 
         return False
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, **{_KEY: np.array(key), "__meta__": np.array(json.dumps(meta))}, **arrays)
+            np.savez(f, **{_KEY: np.array(key), "__meta__": np.array(text)}, **arrays)
         os.replace(tmp, final)
         return True
     except OSError:

@@ -97,7 +97,7 @@ def test_each_input_of_the_lmi_has_its_own_entry(cache_env):
     assert not np.array_equal(base.L, other.L) and third.L.shape != base.L.shape
 
 
-@pytest.mark.parametrize("damage", ["truncated", "garbage", "empty", "foreign", "wrong shape"])
+@pytest.mark.parametrize("damage", ["truncated", "garbage", "empty", "foreign", "wrong shape", "bad numbers"])
 def test_a_damaged_or_foreign_entry_is_solved_again_and_rewritten(cache_env, damage):
     """A truncated, corrupt, empty or foreign file under the entry's name is not trusted: the gains
     are solved again (the same as solving), and the entry is rewritten whole."""
@@ -117,11 +117,14 @@ def test_a_damaged_or_foreign_entry_is_solved_again_and_rewritten(cache_env, dam
             meta = json.loads(str(z["__meta__"]))
         cache.store_entry("gains", "0" * 64, {k: v + 1.0 for k, v in arrays.items()}, meta)
         os.replace(entry.parent / f"{'0' * 64}.npz", entry)
-    else:  # this key, but an L of the wrong shape
+    else:  # this key, but an L of the wrong shape, or margins and numbers that are not numbers
         with np.load(entry) as z:
             arrays = {k: z[k] for k in z.files if not k.startswith("__")}
             meta = json.loads(str(z["__meta__"]))
-        arrays["L"] = arrays["L"][:-1]
+        if damage == "wrong shape":
+            arrays["L"] = arrays["L"][:-1]
+        else:
+            meta.update(c2="large", margins=[-1.0])
         cache.store_entry("gains", entry.stem, arrays, meta)
     again = build.make_gains(sc)
     _same_gains(good, again)

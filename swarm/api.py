@@ -22,13 +22,15 @@ import numpy as np
 
 from . import build, rules
 from . import scenario as _scenario
-from .errors import UsageError
-from .planning.planner import SWITCHINGS
+from .errors import PlannerError, ScenarioError, UsageError
+from .planning.dynamics import Gains
+from .planning.planner import SWITCHINGS, check_step
 from .planning.targets import desired_positions, formation_error_final
 from .results import FlightResult, PlanMetrics, PlanResult
 from .scenario import Scenario
 
-__all__ = ["load_scenario", "design", "designed_toml", "fly", "plan", "check_flight", "flight_of"]
+__all__ = ["load_scenario", "design", "designed_toml", "fly", "plan", "check", "check_planner", "check_flight",
+           "flight_of"]
 
 
 def design(scenario: Scenario) -> Scenario:
@@ -141,7 +143,9 @@ def fly(scenario: Scenario, drone: str | os.PathLike | None = None, seed: int | 
     if drone_path is not None:
         sc = replace(sc, drone=drone_path.resolve())
     check_flight(sc)
-    sim = build.make_sim(sc, visual=False)  # nobody renders this flight
+    gains = build.make_gains(sc)
+    check_planner(sc, gains)
+    sim = build.make_sim(sc, visual=False, gains=gains)  # nobody renders this flight
     if ref_dir is not None:
         from .fleet import PolynomialFeed
         sim.feed = PolynomialFeed(sc, ref_dir)
@@ -180,6 +184,26 @@ def _scenario_arg(sc: object, what: str = "scenario") -> Scenario:
     return sc
 
 
+def check(scenario: Scenario) -> Gains:
+    """Everything a run checks before it starts, without running it: the pre-flight checks
+    (:func:`check_flight`), the gains' LMIs and the planner's step (:func:`check_planner`).
+    Returns the gains. ``swarm check`` runs it before it reports."""
+    sc = _scenario_arg(scenario)
+    check_flight(sc)
+    gains = build.make_gains(sc)
+    check_planner(sc, gains)
+    return gains
+
+
+def check_planner(sc: Scenario, gains: Gains) -> None:
+    """The planner's step ``rates.planner_dt`` within RK4's reach of the closed loop's fastest mode
+    (:func:`swarm.planning.planner.check_step`), refused as ``FILE: rates.planner_dt: reason``."""
+    try:
+        check_step(sc.formation, sc.agent, gains, sc.law, sc.rates.planner_dt)
+    except PlannerError as exc:
+        raise ScenarioError(f"{sc.path}: rates.planner_dt: {exc}") from None
+
+
 def check_flight(sc: Scenario) -> None:
     """The pre-flight checks (``swarm.world.preflight``): the drone model loads, no wall at the
     start, targets inside the corridor and within the drone's thrust and tilt."""
@@ -203,7 +227,9 @@ def plan(scenario: Scenario, order: int | None = None, seed: int | None = None, 
     if switching is not None and switching not in SWITCHINGS:
         raise UsageError(f"switching {switching!r}: must be one of {', '.join(SWITCHINGS)}")
     sc = build.with_order(_with_run_options(scenario, seed, noise), order)
-    planner = build.make_planner(sc, np.random.default_rng(sc.seed), switching=switching)
+    gains = build.make_gains(sc)
+    check_planner(sc, gains)
+    planner = build.make_planner(sc, np.random.default_rng(sc.seed), gains=gains, switching=switching)
     log_every = max(1, int(round(0.01 / planner.config.dt))) | 1  # odd: a period-2 chatter shows both phases
     t0 = time.perf_counter()
     t, states, inputs, sw = planner.simulate(sc.t_start + sc.duration, log_every=log_every)

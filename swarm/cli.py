@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, build, rules, scenario
-from .api import check_flight, design, designed_toml, fly, plan
+from .api import check, check_flight, design, designed_toml, fly, plan
 from .errors import SwarmError, UsageError
 from .io import atomic_path, output_dir, output_file, to_plain, write_json, write_npz
 from .media.gl import GLError, select_gl
@@ -226,7 +226,7 @@ def check_report(sc, gains) -> dict:
 
 def _check(args) -> int:
     sc = build.with_order(_load(args), args.order)
-    gains = build.make_gains(sc)
+    gains = check(sc)  # everything `swarm run` checks, before the report
     rep = check_report(sc, gains)
     if args.json:
         print(json.dumps(to_plain(rep), indent=2))

@@ -275,7 +275,7 @@ def test_planner_input_errors_name_the_choices_and_the_shape():
         Planner(fm, ag, g, sch, x0, PlannerConfig(law="follower2"))
     with pytest.raises(ValueError, match=r"^x0 must have shape \(7, 9\), got \(7, 6\)$"):
         Planner(fm, ag, g, sch, x0[:, :6])
-    with pytest.raises(ValueError, match=r"^communication faults apply to the laws follower, follower1 and rea$"):
+    with pytest.raises(ValueError, match=r"^communication faults apply to the laws follower, follower1 and rea \(followerr.s"):
         Planner(fm, ag, g, sch, x0, PlannerConfig(law="followerr", packet_loss=0.1))
 
 

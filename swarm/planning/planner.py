@@ -66,7 +66,7 @@ from .maneuver import Schedule, to_derivatives
 from .targets import desired_positions, formation_error, formation_error_final  # noqa: F401  (moving callers)
 
 __all__ = ["PlannerConfig", "Planner", "Trajectory", "LAWS", "SWITCHINGS", "check_config", "check_step",
-           "fastest_mode"]
+           "boundary_layer_rule", "comm_rule", "fastest_mode"]
 
 LAWS = ("follower", "follower1", "followerr", "rea")
 SWITCHINGS = ("implicit", "explicit", "boundary")
@@ -99,18 +99,39 @@ class Trajectory(NamedTuple):
     switching: np.ndarray
 
 
+def boundary_layer_rule(switching: str, phi: float) -> str | None:
+    """Why the boundary layer's width ``phi`` does not fit ``switching``, or None: a width is given
+    with ``boundary`` and only then (the scenario loader and :func:`check_config` both ask this)."""
+    if switching == "boundary" and not phi > 0:
+        return 'switching = "boundary" needs boundary_layer > 0 (the layer\'s width phi)'
+    if switching != "boundary" and phi != 0:
+        return f'applies only to switching = "boundary" (switching is "{switching}")'
+    return None
+
+
+def comm_rule(law: str, faults: bool) -> str | None:
+    """Why communication faults cannot apply to ``law``, or None: followerr's relative outputs are
+    sensed, not received, so only the other laws have links to lose or delay."""
+    if faults and law == "followerr":
+        return ("communication faults apply to the laws follower, follower1 and rea (followerr's relative "
+                "outputs are sensed, not received)")
+    return None
+
+
 def check_config(config: PlannerConfig) -> None:
-    """The rules of a planner configuration, stated once (the scenario loader and the CLI call
-    this too): a known law and switching, the boundary layer with ``boundary`` only."""
+    """The rules of a planner configuration: a known law and switching, the boundary layer with
+    ``boundary`` only (:func:`boundary_layer_rule`), communication faults where there are links
+    (:func:`comm_rule`)."""
     if config.law not in LAWS:
         raise PlannerError(f"unknown follower law {config.law!r}; choose one of {', '.join(LAWS)}")
     if config.switching not in SWITCHINGS:
         raise PlannerError(f"unknown switching {config.switching!r}; choose one of {', '.join(SWITCHINGS)}")
-    if config.switching == "boundary" and not config.boundary_layer > 0:
-        raise PlannerError("switching = 'boundary' needs boundary_layer = phi > 0 (the layer's width)")
-    if config.switching != "boundary" and config.boundary_layer != 0:
-        raise PlannerError(f"boundary_layer = {config.boundary_layer} applies only to switching = 'boundary' "
-                         f"(got switching = {config.switching!r})")
+    why = boundary_layer_rule(config.switching, config.boundary_layer)
+    if why:
+        raise PlannerError(f"boundary_layer {config.boundary_layer:g}: {why}")
+    why = comm_rule(config.law, config.packet_loss > 0 or config.comm_delay > 0)
+    if why:
+        raise PlannerError(why)
 
 
 def check_step(fm: FollowerMatrix, agent: Integrator, gains: Gains, law: str, dt: float) -> None:
@@ -217,8 +238,6 @@ class Planner:
         self.relay_unconverged = 0           # implicit: steps whose relay problem was not solved
         self.comm: CommChannel | None = None
         if config.packet_loss > 0 or config.comm_delay > 0:
-            if config.law == "followerr":
-                raise PlannerError("communication faults apply to the laws follower, follower1 and rea")
             self.comm = CommChannel(W, self.nl, config.packet_loss, config.comm_delay,
                                     comm_rng if comm_rng is not None else np.random.default_rng(0),
                                     self._packets(X0, eta0, y0))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..planning.planner import comm_rule
 from ..world.disturbance import Comm, Disturbance, MotorFault, Wind, dryden_sigma
 from .checks import (
     MAX_COMM_DELAY,
@@ -57,10 +58,9 @@ def disturbance(dr: Reader, n: int, law: str, rates: Rates, altitude: float) -> 
                                           lambda v: v / rates.planner_dt <= MAX_DELAY_STEPS + 1e-9,
                                           f"must be at most {MAX_DELAY_STEPS} planner steps "
                                           f"({MAX_DELAY_STEPS * rates.planner_dt:g} s at rates.planner_dt)"))
-    if comm.enabled and law == "followerr":
-        raise cm.err("packet_loss" if comm.packet_loss > 0 else "delay",
-                     "communication faults apply to the laws follower, follower1 and rea (followerr's relative "
-                     "outputs are sensed, not received)")
+    why = comm_rule(law, comm.enabled)  # the planner's own rule
+    if why:
+        raise cm.err("packet_loss" if comm.packet_loss > 0 else "delay", why)
     cm.finish()
     dr.finish()
     return Disturbance(wind=wind, motor_tau=tau, motor_faults=tuple(faults), comm=comm)

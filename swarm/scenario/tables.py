@@ -9,7 +9,7 @@ import numpy as np
 
 from ..planning.dynamics import Integrator
 from ..planning.formation import FollowerMatrix, FormationError, follower_matrix
-from ..planning.planner import LAWS, SWITCHINGS
+from ..planning.planner import LAWS, SWITCHINGS, boundary_layer_rule
 from .checks import (
     MAX_AGENTS,
     MAX_DURATION,
@@ -136,10 +136,8 @@ def gains(gn: Reader, m: int) -> GainSpec:
     switching = gn.get("switching", str, "boundary" if phi > 0 else "implicit", check=one_of(SWITCHINGS, "switching"),
                        default_text='"implicit" ("boundary" when boundary_layer > 0)',
                        doc="discretisation of c2 sgn(v): backward Euler, sgn at each RK4 stage, or a boundary layer")
-    gn.require("boundary_layer", phi, Check('> 0 with switching = "boundary"', lambda v: switching != "boundary" or v > 0,
-                                            "switching = \"boundary\" needs the layer's width boundary_layer > 0"))
-    gn.require("boundary_layer", phi, Check('0 unless switching = "boundary"', lambda v: switching == "boundary" or not v > 0,
-                                            f"applies only to switching = \"boundary\" (switching is \"{switching}\")"))
+    why = boundary_layer_rule(switching, phi)  # the planner's own rule
+    gn.require("boundary_layer", phi, Check('> 0 with switching = "boundary", else 0', lambda v: why is None, why or ""))
     poles = _auto("poles", tuple, "poles of the observer gain K (negative reals); auto: from the decay rate")
     decay = gn.get("decay", float, 1.0, check=up_to(MAX_GAIN, "1/s", strict_low=True),
                    doc="1/s, decay rate of the observer and coupling LMIs")

@@ -26,6 +26,10 @@ numpy eigenvalues: a solution is accepted only if each LMI holds with the stated
 
 from __future__ import annotations
 
+import os
+import sys
+import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from math import e as _E
 
@@ -141,14 +145,40 @@ def _solve_lmi(a: np.ndarray, rhs: np.ndarray, alpha: float, name: str, eps: flo
     cons = [x >> eps * np.eye(nx), (lmi + lmi.T) / 2 << -eps * np.eye(nx)]
     prob = cp.Problem(cp.Maximize(cp.trace(x)), cons)
     try:
-        prob.solve(solver=cp.CLARABEL)
+        with _solver_stderr() as said:
+            prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError as exc:  # a numerical breakdown, not infeasibility (reported below)
         raise GainError(f"LMI {name}: solver failed ({exc})", "gains.decay") from None
+    except BaseException as exc:
+        # Clarabel's Rust core panics on some ill-conditioned cones: pyo3's PanicException, a
+        # BaseException (so not Exception, and never KeyboardInterrupt, which passes on)
+        if type(exc).__name__ != "PanicException":
+            raise
+        why = next((ln for ln in said[0].splitlines() if "rror" in ln), str(exc)).strip()
+        raise GainError(f"LMI {name}: the solver broke down numerically ({why}); lower the decay rate or "
+                        "the order", "gains.decay") from None
     if prob.status not in ("optimal", "optimal_inaccurate") or x.value is None:
         raise GainError(f"LMI {name} is infeasible (status {prob.status}); check that (A, C) is "
                         f"observable and lower the decay rate", "gains.decay")
     xv = (x.value + x.value.T) / 2
     return xv
+
+
+@contextmanager
+def _solver_stderr():
+    """The solver's own writes to file descriptor 2 (a Rust panic's message and backtrace) caught
+    in a temporary file instead of the terminal; yields a list that holds them on exit."""
+    sys.stderr.flush()
+    saved, said = os.dup(2), [""]
+    with tempfile.TemporaryFile(mode="w+b") as caught:
+        os.dup2(caught.fileno(), 2)
+        try:
+            yield said
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            caught.seek(0)
+            said[0] = caught.read().decode(errors="replace")
 
 
 def leader_closed_loop(beta, A, L, C) -> np.ndarray:

@@ -155,8 +155,9 @@ def _parser() -> argparse.ArgumentParser:
 
     sw = sub.add_parser("sweep", help="success rates over a grid of scenario values x seeds, flown on Dask")
     sw.add_argument("scenario")
-    sw.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2,...",
-                    help="a scenario key and its values, e.g. disturbance.wind.speed=0,2,4 (repeatable: the grid)")
+    sw.add_argument("--vary", action="append", metavar="KEY=V1,V2,...",
+                    help="a scenario key and its values, e.g. disturbance.wind.speed=0,2,4 (repeatable: the grid; "
+                         "none: the scenario as written, over its seeds)")
     sw.add_argument("--seeds", type=_checked(rules.SEED_COUNT), default=1,
                     help=f"runs per grid cell, seeds 0..N-1 (N at most {rules.MAX_SEEDS})")
     sw.add_argument("--out", required=True, help="output folder; run again with the same folder to resume")
@@ -238,6 +239,10 @@ def _check(args) -> int:
     for name in ("omega_f", "omega_bar", "omega_hat"):
         print(f"{name} =\n{getattr(fm, name)}")
     print(f"localizable: {fm.localizable} (cond(Omega_ff) = {fm.condition:.4g})")
+    from .planning.graph import omega_ff_condition
+    deg = np.array([len(v) for v in fm.neighbors.values()])
+    print(f"graph: {len(deg)} followers, {deg.mean():.1f} neighbours each on average (min {deg.min()}, "
+          f"max {deg.max()}); kappa_1(Omega_ff) = {omega_ff_condition(fm.omega_ff):.4g}")
     g = gains
     print(f"beta = {g.beta}   (W_1 poles {g.details['poles']})")
     print(f"L^T =\n{g.L.T}\nK =\n{g.K}")
@@ -395,7 +400,7 @@ def _plot(args) -> int:
 
 def _sweep(args) -> int:
     from .sweeps import parse_vary, sweep
-    vary = [parse_vary(v) for v in args.vary]
+    vary = [parse_vary(v) for v in args.vary] if args.vary else None
     overrides = dict(scenario.parse_override(o) for o in args.set or ())
     res = sweep(args.scenario, vary, seeds=args.seeds, out=args.out, workers=args.workers,
                 scheduler=args.scheduler, overrides=overrides, timeout=args.timeout, progress=not args.quiet)

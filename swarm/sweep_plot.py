@@ -36,15 +36,24 @@ def _pooled(cells: list[dict], match: Mapping) -> tuple[int, int]:
 
 
 def sweep_figure(keys, cells: list[dict], path: str | os.PathLike, title: str = "success rate") -> Path:
-    """Success rate over the grid, written to ``path`` (PNG): a curve with the 95 % Wilson interval
-    over one varied key, a heat map (the rate in each cell, annotated) over the first two; further
+    """Success rate over the grid, written to ``path`` (PNG): one bar with the 95 % Wilson interval
+    when no key is varied, a curve with it over one varied key, a heat map (the rate in each cell, annotated) over the first two; further
     keys are pooled. Values that are not plain numbers (vectors, words) are placed in their order
     and labelled."""
     import matplotlib  # here, not at the top: importing it costs about 0.5 s
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if len(keys) == 1:
+    if not keys:  # the scenario as written, over its seeds: one bar
+        ok, runs = _pooled(cells, {})
+        a, b = wilson_interval(ok, runs)
+        r = ok / runs if runs else float("nan")
+        fig, ax = plt.subplots(figsize=(3.5, 3.8))
+        ax.bar([0], [r], yerr=[[r - a], [b - r]], capsize=6, color="tab:blue", width=0.5)
+        ax.set_xticks([0], [f"{ok}/{runs} runs"])
+        ax.set_ylabel("success rate (95 % Wilson)")
+        ax.set_ylim(0, 1.03)
+    elif len(keys) == 1:
         vals, numeric = _axis(cells, keys[0])
         x = vals if numeric else list(range(len(vals)))
         rate, lo, hi = [], [], []

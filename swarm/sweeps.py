@@ -132,12 +132,15 @@ def _values(key: str, vals: object) -> list:
     return out
 
 
-def grid_cells(vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]]) -> tuple[tuple[str, ...], list[dict]]:
+def grid_cells(vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]] | None) -> tuple[tuple[str, ...], list[dict]]:
     """The varied keys and the cartesian product of their values, the last key varying fastest.
 
     ``vary`` maps scenario keys to lists of values (or is a list of (key, values) pairs); numpy
-    arrays count as lists. Refused: no key, a key given twice, ``seed`` (the seeds are the
-    sweep's ``seeds``), a key with no value or a value given twice."""
+    arrays count as lists; None is no key: one cell, the scenario as written. Refused: an empty
+    mapping (a grid meant and forgotten), a key given twice, ``seed`` (the seeds are the sweep's
+    ``seeds``), a key with no value or a value given twice."""
+    if vary is None:
+        return (), [{}]
     if isinstance(vary, Mapping):
         items = list(vary.items())
     elif isinstance(vary, (list, tuple)) and all(isinstance(p, (list, tuple)) and len(p) == 2 for p in vary):
@@ -256,7 +259,7 @@ def _clock(s: float) -> str:
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
 
-def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]],
+def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]] | None = None,
           seeds: int | Sequence[int] = 1, out: str | os.PathLike = "runs/sweep", workers: int | None = None,
           scheduler: str | None = None, overrides: Mapping[str, object] | None = None,
           timeout: float | None = TIMEOUT, progress: bool = True, figure: bool = True) -> SweepResult:
@@ -265,7 +268,8 @@ def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[t
     Args:
         scenario: a built-in name or a path to a .toml file.
         vary: scenario keys, written as the validation messages write them, to their values
-            (lists, tuples or numpy arrays; each value once; not ``seed``).
+            (lists, tuples or numpy arrays; each value once; not ``seed``); None: the scenario as
+            written, over its seeds.
         seeds: a count N (seeds 0..N-1, N <= ``rules.MAX_SEEDS``) or the distinct seeds themselves.
         out: the folder: ``runs/*.json`` (one per run), ``results.csv``, ``summary.json``, ``success.png``.
         workers: worker processes of the LocalCluster, 1 to 256 (default: the machine's cores);

@@ -29,3 +29,4 @@ def test_check_of_a_file_that_flies_reports_the_gains(capsys):
     assert main(["check", "paper"]) == 0
     out = capsys.readouterr().out
     assert "localizable: True" in out and "LMI" in out and "c2 = " in out
+    assert "graph: 3 followers, 3.3 neighbours each on average (min 3, max 4)" in out  # eq. (pao)

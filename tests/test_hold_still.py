@@ -82,3 +82,12 @@ def test_four_hundred_agents_holding_still_plan_on_the_sparse_path(tmp_path):
     assert main(["run", str(path), "--planner-only", "--quiet", "--out", str(tmp_path / "plan")]) == 0
     res = swarm.plan(swarm.load_scenario(path))
     assert res.metrics.c2 == 0.0 and res.success and res.follower_error_final < 1e-9
+
+
+def test_the_log_keeps_one_row_per_rates_log_dt(tmp_path):
+    """rates.log_dt sets the rows of log.npz (and what swarm plot, render and view read); the
+    metrics' crossing checks still run every physics step."""
+    tables = {**FIVE, "rates": {"log_dt": 0.1}}
+    res = swarm.fly(swarm.load_scenario(_write(tmp_path, tables)))
+    t = res.log["t"]
+    assert np.allclose(np.diff(t[:-1]), 0.1) and t[-1] == pytest.approx(2.0) and len(t) == 21

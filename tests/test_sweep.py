@@ -259,3 +259,15 @@ def test_a_worker_keeps_what_runs_share_and_rebuilds_what_their_overrides_touch(
         assert row["error"] == "" and row["warnings"] == ""
         single = swarm.fly(swarm.load_scenario("paper", overrides={**ONE_SECOND, **cell}), seed=seed)
         _same_metrics(row, single.metrics)
+
+
+def test_a_sweep_with_no_varied_key_flies_the_scenario_over_its_seeds(tmp_path, capsys):
+    """`swarm sweep SCENARIO --seeds 2`: one cell, the scenario as written, two runs, counted once."""
+    out = tmp_path / "s"
+    assert main(["sweep", "paper", "--seeds", "2", "--set", "duration=0.5", "--out", str(out), "--workers", "1",
+                 "--quiet"]) in (0, 1)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["keys"] == [] and len(summary["cells"]) == 1 and summary["cells"][0]["runs"] == 2
+    with open(out / "results.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert sorted(int(r["seed"]) for r in rows) == [0, 1] and (out / "success.png").stat().st_size > 0

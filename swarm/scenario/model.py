@@ -33,6 +33,7 @@ class Rates:
     physics_dt: float = 0.002   # s
     planner_dt: float = 0.004   # s
     tracker_dt: float = 0.002   # s
+    log_dt: float = 0.02        # s, period of log.npz's rows (a whole multiple of physics_dt)
 
 
 @dataclass(frozen=True)

@@ -149,14 +149,16 @@ def gains(gn: Reader, m: int) -> GainSpec:
 
 
 def rates(rt: Reader) -> Rates:
-    """``[rates]``: the physics, planner and tracker steps."""
+    """``[rates]``: the physics, planner and tracker steps, and the log's."""
     out = Rates(physics_dt=rt.get("physics_dt", float, 0.002, check=within(1e-5, 0.05, unit="s"),
                                   doc="s, MuJoCo's time step"),
                 planner_dt=rt.get("planner_dt", float, 0.004, check=positive,
                                   doc="s, the planner's RK4 step"),
                 tracker_dt=rt.get("tracker_dt", float, 0.002, check=positive,
-                                  doc="s, period of the drones' trackers"))
-    for key in ("planner_dt", "tracker_dt"):
+                                  doc="s, period of the drones' trackers"),
+                log_dt=rt.get("log_dt", float, 0.02, check=within(1e-5, 10.0, unit="s"),
+                              doc="s, period of the rows of log.npz (swarm plot, render and view read them)"))
+    for key in ("planner_dt", "tracker_dt", "log_dt"):
         rt.require(key, getattr(out, key), Check("a whole multiple of physics_dt", _multiple_of(out.physics_dt),
                                                  f"must be a whole multiple of physics_dt ({out.physics_dt})"))
     rt.finish()

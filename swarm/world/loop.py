@@ -262,15 +262,17 @@ def _crossed(qpos, qpx, prev_x, wall_x, hit, saturated, sat_steps) -> bool:
     return any_hit
 
 
-def simulate(sim: SwarmSim, log_dt: float = 0.02, progress: bool = False, timeout: float | None = None,
+def simulate(sim: SwarmSim, log_dt: float | None = None, progress: bool = False, timeout: float | None = None,
              observer: Observer | None = None) -> Flight:
     """Run the whole scenario; collect logs, contacts, passages and metrics.
 
+    ``log_dt``: s between the log's rows; the scenario's ``rates.log_dt`` unless given.
     The planner runs ``PLAN_AHEAD`` steps ahead (:meth:`SwarmSim.plan_ahead`; the same numbers).
     ``timeout``: s of wall time after which the run stops with ``TimeoutError``. ``observer``:
     called at every logged step with (t s, pos (N, 3), quat (N, 4) w x y z, references (N, 3)),
     e.g. a live view; it sees copies and cannot change the flight."""
     sim.plan_ahead()
+    log_dt = sim.sc.rates.log_dt if log_dt is None else log_dt
     mjwarnings.reset()
     with single_blas_thread():
         return _simulate(sim, log_dt, progress, timeout, observer)

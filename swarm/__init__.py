@@ -27,10 +27,10 @@ __version__ = "0.1.0"
 if TYPE_CHECKING:  # for type checkers and the API docs; at run time each name loads on first use
     from .api import design, designed_toml, fly, load_scenario, plan
     from .errors import SwarmError, UsageError
+    from .fleet.crazyswarm import export_crazyswarm
     from .results import FlightResult, PlanMetrics, PlanResult
     from .scenario import Scenario, ScenarioError
     from .sweeps import SweepResult, sweep
-    from .fleet.crazyswarm import export_crazyswarm
     from .world.records import Contact, FlightMetrics, Passage
 
 # public name -> the module that defines it

@@ -11,7 +11,7 @@ if TYPE_CHECKING:
 __all__ = ["flight_summary", "plan_summary", "disturbance_lines"]
 
 
-def flight_summary(r: "FlightResult") -> str:
+def flight_summary(r: FlightResult) -> str:
     """A physics run: time, each opening's verdict and crossing times, contacts, clearances,
     tracking errors, the disturbances, MuJoCo's warnings (one line, if any), SUCCESS or FAILED."""
     m = r.metrics
@@ -37,7 +37,7 @@ def flight_summary(r: "FlightResult") -> str:
     return "\n".join(lines)
 
 
-def plan_summary(r: "PlanResult") -> str:
+def plan_summary(r: PlanResult) -> str:
     """A planner-only run: time, the final errors, success against its threshold."""
     m, sc = r.metrics, r.scenario
     return "\n".join([

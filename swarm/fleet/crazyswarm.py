@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UsageError
-from ..scenario import Scenario
 from ..io import atomic_path
+from ..scenario import Scenario
 from .lab import CRAZYFLIE, DroneClass
 from .polynomials import DEGREE, MAX_PIECES, FitTolerance, Trajectory, fit_reference
 from .templates import crazyflies_yaml, fly_script

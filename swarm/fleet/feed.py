@@ -52,7 +52,7 @@ class PolynomialFeed:
         tau = np.arange(steps) * self.dt
         orders = max(3, self.m)
         self._d = np.zeros((orders + 1, steps, n, 3))  # derivatives 0..orders at t_start + tau
-        for i, (name, tr) in enumerate(trajs.items()):
+        for i, tr in enumerate(trajs.values()):
             self._d[:, :, i] = tr.evaluate(tau, orders)[..., :3]
         self._check(trajs, label)
         self._k = 0

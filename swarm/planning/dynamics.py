@@ -64,7 +64,7 @@ class Integrator:
     C: np.ndarray
 
     @staticmethod
-    def positions(m: int) -> "Integrator":
+    def positions(m: int) -> Integrator:
         """Default output: positions only, C = [1 0 ... 0] (x) I_3."""
         c1 = np.zeros((1, m))
         c1[0, 0] = 1.0

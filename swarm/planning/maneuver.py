@@ -189,7 +189,7 @@ class Schedule:
         # relative rotations between consecutive keys (axis, angle)
         self._rel = [_log_so3(k0.rotation.T @ k1.rotation) for k0, k1 in zip(keyframes, keyframes[1:])]
 
-    def with_smoothness(self, smoothness: int) -> "Schedule":
+    def with_smoothness(self, smoothness: int) -> Schedule:
         return Schedule(self.keyframes, self.start_translation, smoothness)
 
     @property

@@ -100,7 +100,7 @@ class SwarmSim:
     the drones' positions in ``scene`` at the start; ``wind_rng``: the wind's random stream.
     """
 
-    def __init__(self, sc: "Scenario", drone: DroneModel, planner: Planner, scene: Scene, start: np.ndarray,
+    def __init__(self, sc: Scenario, drone: DroneModel, planner: Planner, scene: Scene, start: np.ndarray,
                  wind_rng: np.random.Generator):
         self.sc = sc
         self.drone = drone

@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..planning.targets import desired_positions
 from ..errors import ScenarioError
+from ..planning.targets import desired_positions
 from .drone import DroneModel
 from .tracker import TrackerGains
 
@@ -95,8 +95,8 @@ def _inside_corridor(sc: Scenario, drone: DroneModel, t: np.ndarray, pos: np.nda
     c = sc.corridor
     if c is None:
         return
-    limits = [(pos[..., 1] - (-c.width / 2 + r), "beyond the right side wall (y = -{:g} m)".format(c.width / 2)),
-              ((c.width / 2 - r) - pos[..., 1], "beyond the left side wall (y = {:g} m)".format(c.width / 2)),
+    limits = [(pos[..., 1] - (-c.width / 2 + r), f"beyond the right side wall (y = -{c.width / 2:g} m)"),
+              ((c.width / 2 - r) - pos[..., 1], f"beyond the left side wall (y = {c.width / 2:g} m)"),
               (pos[..., 0] - (c.x_min + r), f"before the corridor's start (x = {c.x_min:g} m)"),
               ((c.x_max - r) - pos[..., 0], f"past the corridor's end (x = {c.x_max:g} m)")]
     if c.ceiling:

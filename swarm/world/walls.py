@@ -59,6 +59,11 @@ class Piece:
         return np.array([(self.y0, self.b0), (self.y1, self.b1), (self.y1, self.t1), (self.y0, self.t0)])
 
 
+def _z_on_edge(p, q, y: float) -> float:
+    """z of the edge p -> q (each (y, z)) at ``y``, on the edge's line."""
+    return p[1] + (y - p[0]) / (q[0] - p[0]) * (q[1] - p[1])
+
+
 def _edges(poly: np.ndarray):
     return [(poly[k], poly[(k + 1) % len(poly)]) for k in range(len(poly))]
 
@@ -102,8 +107,7 @@ def _span(poly: np.ndarray, y0: float, y1: float):
     for p, q in _edges(poly):
         lo, hi = min(p[0], q[0]), max(p[0], q[0])
         if lo < ym < hi:
-            f = lambda y: p[1] + (y - p[0]) / (q[0] - p[0]) * (q[1] - p[1])  # noqa: E731
-            at.append((f(ym), f(y0), f(y1)))
+            at.append(tuple(_z_on_edge(p, q, y) for y in (ym, y0, y1)))
     if len(at) != 2:  # a convex quadrilateral spans a slab with two edges or none
         return None
     lo, hi = sorted(at)

@@ -122,7 +122,7 @@ def _stretched_reference(fr: _Frame, Ms: list[np.ndarray], delta: float) -> list
         ends = [(a[risk], c[risk]) for a, c in ends]
         gE = fr.E[risk] @ cand.T                           # (p, C)
 
-        def feasible(kappa):                               # (C,) -> (C,) bool
+        def feasible(kappa, gE=gE, ends=ends):              # (C,) -> (C,) bool
             shift = kappa[:, None] * gE.T                  # (C, p): the stretch of each pair's x
             ok = np.ones(len(cand), dtype=bool)
             for (a, c), moves in zip(ends, [(False, True), (True, True), (True, False)]):

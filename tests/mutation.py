@@ -43,28 +43,34 @@ _QUIET = ["-n", "0", "-q", "--tb=no", "-p", "no:cacheprovider"]
 _THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
 
-def _kernels(source: str) -> list[str]:
-    """The module-level names compiled by assignment: `f = njit(...)(f)`."""
-    names = []
+def _kernels(source: str) -> tuple[set[str], list[str]]:
+    """The module-level names compiled by assignment (`f = njit(...)(f)`, `f = compiled(f)`,
+    `(f, g) = compiled(f, g)`), and the statements that compile them."""
+    names, lines = set(), []
     for node in ast.parse(source).body:
-        if (isinstance(node, ast.Assign) and len(node.targets) == 1
-                and isinstance(node.targets[0], ast.Name) and isinstance(node.value, ast.Call)
-                and isinstance(node.value.func, ast.Call)
-                and getattr(node.value.func.func, "id", "") == "njit"):
-            names.append(node.targets[0].id)
-    return names
+        if not (isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.value, ast.Call)):
+            continue
+        call, target = node.value, node.targets[0]
+        if (isinstance(target, ast.Name) and isinstance(call.func, ast.Call)
+                and getattr(call.func.func, "id", "") == "njit"):
+            names.add(target.id)
+            lines.append(f"{target.id} = njit(cache=True)({target.id})")
+        elif getattr(call.func, "id", "") == "compiled":
+            names.update(n.id for n in ast.walk(target) if isinstance(n, ast.Name))
+            lines.append(ast.unparse(node))
+    return names, lines
 
 
 def _rejit(original: str, mutated: str) -> str:
     """The mutated module with its kernels appended, from the original source, compiled: numba
     cannot compile a trampoline."""
-    names = _kernels(original)
+    names, lines = _kernels(original)
     if not names:
         return mutated
     defs = [ast.get_source_segment(original, n) for n in ast.parse(original).body
             if isinstance(n, ast.FunctionDef) and n.name in names]
     tail = "\n\n# original kernels, compiled (tests/mutation.py)\n" + "\n\n".join(defs) + "\n"
-    return mutated + tail + "".join(f"{k} = njit(cache=True)({k})\n" for k in names)
+    return mutated + tail + "".join(f"{line}\n" for line in lines)
 
 
 def _work_copy(module: str, work: Path, jit_off: bool) -> str:

@@ -169,10 +169,10 @@ def test_contact_records_list_wall_touches_then_drone_touches_at_a_tenth_of_a_mi
     from swarm.world.metrics import contact_records
     from swarm.world.records import Contact
     sim = SimpleNamespace(contacts=[(1.234567, 2, "slit", "wall:slit:3"), (0.5, 0, "slot", "wall:slot:0")],
-                          drone_contacts=[(0.99996, 1, 4)])
+                          drone_contacts=[(0.123456, 1, 4)])
     assert contact_records(sim) == (Contact(t=1.2346, drone=2, wall="slit", geom="wall:slit:3"),
                                     Contact(t=0.5, drone=0, wall="slot", geom="wall:slot:0"),
-                                    Contact(t=1.0, drone=1, other_drone=4))
+                                    Contact(t=0.1235, drone=1, other_drone=4))
     assert contact_records(SimpleNamespace(contacts=[], drone_contacts=[])) == ()
 
 
@@ -182,9 +182,9 @@ def test_a_fault_at_a_sample_counts_that_sample_and_a_contact_at_its_instant():
     from swarm.world.metrics import fault_records
     from swarm.world.records import Contact
     ts = np.array([0.0, 1.0, 2.0])
-    ref = np.zeros((3, 2, 3))
+    ref = np.zeros((3, 2, 3)) + [4.0, -1.0, 2.0]  # the error is pos - ref, wherever ref is
     pos = ref.copy()
-    pos[1, 0, 2] = 0.2  # drone 0: 0.2 m off at t = 1 only
+    pos[1, 0, 2] += 0.2  # drone 0: 0.2 m off at t = 1 only
     arrays = {"t": ts, "pos": pos, "ref_pos": ref}
     touch = (Contact(1.0, 1, other_drone=0),)
     rec, = fault_records((MotorFault(0, 2, 0.25, 1.0),), 0.3, arrays, touch, ())

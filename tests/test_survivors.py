@@ -205,3 +205,28 @@ def test_a_wall_with_several_openings_gives_each_its_own_drones_times():
     assert (a.name, a.wall, a.through, a.crossing_times) == ("a", "two", (1,), (None, 2.0))
     assert (b.name, b.through, b.crossing_times) == ("b", (0,), (1.0, None))
     assert a.passed and b.passed and a.blocked == b.blocked == ()
+
+
+# ----------------------------------------------------------------------------- the maneuver's edges
+def test_a_one_keyframe_schedule_holds_its_shape_and_moves_at_its_velocity():
+    from swarm.planning.maneuver import Keyframe, Schedule
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 degrees about z
+    key = Keyframe(1.0, 2.0, rot, np.array([1.0, 0.0, -0.5]), PAPER_R[:4])
+    sch = Schedule([key], [3.0, 4.0, 5.0], smoothness=2)
+    t = np.array([0.0, 1.0, 2.5])
+    p = sch.desired(t, 1)  # (2, T, 4, 3): position and velocity jets
+    b = np.array([3.0, 4.0, 5.0]) + np.outer(t - 1.0, [1.0, 0.0, -0.5])
+    assert_allclose(p[0], 2.0 * PAPER_R[:4] @ rot.T + b[:, None, :], atol=1e-12)
+    assert_allclose(p[1], np.broadcast_to([1.0, 0.0, -0.5], p[1].shape), atol=1e-12)
+
+
+def test_a_schedule_at_another_smoothness_keeps_its_keys():
+    from swarm.planning.maneuver import Keyframe, Schedule
+    keys = [Keyframe(0.0, 1.0, np.eye(3), np.zeros(3), PAPER_R[:4]),
+            Keyframe(2.0, 0.5, np.eye(3), np.array([1.0, 0.0, 0.0]), PAPER_R[:4])]
+    sch = Schedule(keys, [0.0, 0.0, 5.0], smoothness=2)
+    smoother = sch.with_smoothness(4)
+    assert smoother.smoothness == 4 and smoother.keyframes == sch.keyframes
+    t = np.array([0.0, 1.0, 2.0])
+    assert_allclose(smoother.desired(t[[0, 2]], 0), sch.desired(t[[0, 2]], 0), atol=1e-12)  # the keys hold
+    assert not np.allclose(smoother.desired(t, 3)[3], sch.desired(t, 3)[3])  # the blend between differs

@@ -327,3 +327,14 @@ def test_comm_faults_do_not_move_the_noise_draws():
     lead = list(sc.formation.leaders)
     np.testing.assert_allclose(a.states[:, lead], b.states[:, lead], atol=1e-9)
     assert stream(0, "comm").random() != np.random.default_rng(0).random()
+
+
+@pytest.mark.parametrize("tau", [0.02, 1.0, 1e6, 1e12, 1e20])
+def test_a_slow_motor_lags_by_its_exact_step_factor_never_none_or_negative(tau):
+    """alpha = 1 - e^(-dt/tau) by expm1 and beta = 1 - (1 - e^(-h))/h by its series for small h:
+    at tau = 1e12 s the naive 1 - exp(-dt/tau) rounds to 8e-4 of the true 2e-15, at 1e20 to zero (no lag)."""
+    dt = 0.002
+    m = Motors(Disturbance(motor_tau=tau), 1, np.ones(4), dt)
+    h = dt / tau
+    assert m.alpha == pytest.approx(-np.expm1(-h), rel=1e-12) and 0 < m.alpha <= h
+    assert 0 < m.beta < 1 and m.beta == pytest.approx(h / 2 if h < 1e-6 else 1 + np.expm1(-h) / h, rel=1e-9)

@@ -38,7 +38,7 @@ delivers (1 - fraction) of that (a rotor's thrust and its reaction torque, for p
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import exp
+from math import expm1, inf
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -332,9 +332,11 @@ class Motors:
 
     def __init__(self, dist: Disturbance, n: int, ctrl0: np.ndarray, dt: float):
         self.tau = dist.motor_tau
-        self.alpha = 1.0 - exp(-dt / self.tau) if self.tau > 0 else 1.0       # state update over a step
-        # the lag's mean over a step, relative to the command: 1 - (tau/dt)(1 - e^(-dt/tau))
-        self.beta = 1.0 - self.tau / dt * self.alpha if self.tau > 0 else 1.0
+        h = dt / self.tau if self.tau > 0 else inf
+        self.alpha = -expm1(-h) if self.tau > 0 else 1.0  # 1 - e^(-dt/tau) over a step, exact for a slow motor
+        # the lag's mean over a step, relative to the command: 1 - (1 - e^(-h)) / h (its series for small h)
+        self.beta = (((h / 2 - h * h / 6 + h ** 3 / 24 - h ** 4 / 120) if h < 1e-3 else (h + expm1(-h)) / h)
+                     if self.tau > 0 else 1.0)
         self.state = np.array(ctrl0, dtype=float).reshape(n, 4).copy()
         self.gain = np.ones((n, 4))
         self.faults = sorted(dist.motor_faults, key=lambda f: f.t)

@@ -40,7 +40,7 @@ class Rule:
             return False
         if self.kind is int and not isinstance(value, numbers.Integral):
             return False
-        return bool(self.test(value))
+        return bool(self.test(value))  # type: ignore[arg-type]  # typeshed's numbers.Real is no float (python/mypy#3186)
 
     def __call__(self, value: object, what: str | None = None):
         """``value`` as the rule's kind; :class:`UsageError` ``NAME VALUE: must be NEED`` if it fails."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from ..planning.planner import comm_rule
@@ -105,12 +107,16 @@ def _wind(wr: Reader, altitude: float) -> Wind:
                         check=_DRAG, default_text="the drone's inertia box in air",
                         doc="N s/m, linear drag coefficient per body axis")
     airspeed = wr.get("airspeed", float, 1.0, check=up_to(MAX_WIND, "m/s", strict_low=True), doc="m/s, V of the Dryden filters (time constants L / V)")
-    wind = Wind(velocity=tuple(float(v) for v in vel), sigma=tuple(float(v) for v in sigma), altitude=float(h),
+    wind = Wind(velocity=_three(vel), sigma=_three(sigma), altitude=float(h),
                 airspeed=airspeed, drag=drag, linear_drag=linear)
     wr.finish()
     return wind
 
 
 def _triple(rd: Reader, key: str, check: Check) -> tuple[float, float, float]:
-    arr = rd.parse_array(key, (3,), check)
-    return (float(arr[0]), float(arr[1]), float(arr[2]))
+    return _three(rd.parse_array(key, (3,), check))
+
+
+def _three(v: np.ndarray | Sequence[float]) -> tuple[float, float, float]:
+    """A vector (3,) as three floats."""
+    return (float(v[0]), float(v[1]), float(v[2]))

@@ -17,6 +17,7 @@ from ..planning.formation import FollowerMatrix
 from ..planning.maneuver import Schedule
 
 if TYPE_CHECKING:
+    from ..planning.design import Design
     from ..world.corridor import Corridor
     from ..world.disturbance import Disturbance
 
@@ -89,4 +90,4 @@ class Scenario:
     disturbance: Disturbance = field(default_factory=_calm)
     source: dict = field(default_factory=dict, repr=False, compare=False)  # the effective TOML tables
     design: ManeuverDesign | None = None  # pending: the schedule is a placeholder until swarm.design
-    designed: object = field(default=None, repr=False, compare=False)  # planning.design.Design, after swarm.design
+    designed: Design | None = field(default=None, repr=False, compare=False)  # after swarm.design

@@ -126,7 +126,7 @@ class Reader:
             val = float(val)
         if not isinstance(val, kind) or isinstance(val, bool) and kind is not bool:
             raise self.err(key, f"expected {_KIND_NAMES.get(kind, kind.__name__)}, got {describe(val)}")
-        if kind is float and not np.isfinite(val):
+        if kind is float and isinstance(val, float) and not np.isfinite(val):  # a float by now: the isinstance narrows it for mypy
             raise self.err(key, f"must be a finite number, got {val!r}")
         self.require(key, val, check, record=False)
         return val

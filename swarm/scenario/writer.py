@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping
+from typing import TypeGuard
 
 import tomli_w
 
@@ -39,7 +40,7 @@ def _is_number(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def _is_matrix(v: object) -> bool:
+def _is_matrix(v: object) -> TypeGuard[list[list[float]]]:
     """A list of two or more rows, each a non-empty list of numbers."""
     return (isinstance(v, list) and len(v) > 1
             and all(isinstance(r, list) and r and all(_is_number(x) for x in r) for r in v))
@@ -67,7 +68,7 @@ def _inline(v: object) -> bool:
 def _assignment(k: str, v: object, note: object) -> list[str]:
     comment = f"  # {note}" if isinstance(note, str) else ""
     if _is_matrix(v):
-        rows = [f"    {_value(r)}" + ("," if i < len(v) - 1 else "") for i, r in enumerate(v)]  # type: ignore[arg-type]
+        rows = [f"    {_value(r)}" + ("," if i < len(v) - 1 else "") for i, r in enumerate(v)]
         return [f"{_key(k)} = [{comment}", *rows, "]"]
     return [f"{_key(k)} = {_value(v)}{comment}"]
 

@@ -240,16 +240,20 @@ def _attach_replicas(spec: mujoco.MjSpec, child: mujoco.MjSpec, positions: np.nd
     one.attach(child, frame=one.worldbody.add_frame(), prefix="0/")
     root = ET.fromstring(one.to_xml())
     wb = root.find("worldbody")
-    body = wb.find("body")
+    body = None if wb is None else wb.find("body")
+    assert wb is not None and body is not None  # MjSpec.to_xml writes the worldbody, the drone's body in it
     wb.remove(body)
-    refs = [s for s in root.find("sensor") or ()]  # site/objname references to the drone's elements
+    sensor = root.find("sensor")
+    if sensor is None:  # a drone without sensors: an empty element, left out of the MJCF
+        sensor = ET.Element("sensor")
+    refs = list(sensor)  # site/objname references to the drone's elements
     for s in refs:
-        root.find("sensor").remove(s)
+        sensor.remove(s)
     for i, p in enumerate(np.asarray(positions, dtype=float)):
         frame = ET.SubElement(wb, "frame", pos=" ".join(repr(float(v)) for v in p))
         frame.append(_renamed(copy.deepcopy(body), i))
         for s in refs:
-            root.find("sensor").append(_renamed(copy.deepcopy(s), i))
+            sensor.append(_renamed(copy.deepcopy(s), i))
     drones = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
     spec.attach(drones, frame=spec.worldbody.add_frame(), prefix="d")
 

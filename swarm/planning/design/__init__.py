@@ -77,12 +77,13 @@ def design_maneuver(fm: FollowerMatrix, corridor, limits: DroneLimits, *, speed:
     zone = [(w.x - w.thickness / 2 - limits.radius - margin, w.x + w.thickness / 2 + limits.radius + margin)
             for _, w in walls]
     members, merged_for = [[k] for k in range(len(walls))], None
-    shorten = {}  # wall -> weight of the length of its group's shape
+    shorten: dict[int, float] = {}  # wall -> weight of the length of its group's shape
     while True:
         groups = [_Group(walls=m, openings=[], shorten=max(shorten.get(w, 0.0) for w in m)) for m in members]
         for g in groups:
             _choose_openings(g, ops, delta)
-            if g.t_best < 0:
+            if g.t_best < 0:  # only a merged group: one wall's usable opening holds a point at t >= 0
+                assert merged_for is not None
                 raise _too_close(walls, *merged_for)
         _fit_shapes(fr, groups, delta)
         zones = [(zone[g.walls[0]][0], zone[g.walls[-1]][1]) for g in groups]

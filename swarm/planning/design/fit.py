@@ -19,9 +19,9 @@ class _Group:
     openings: list[_Opening]               # one per wall
     t_goal: float = 0.0
     t_best: float = 0.0
-    point: np.ndarray = None
-    M: np.ndarray = None
-    d: np.ndarray = None
+    point: np.ndarray | None = None        # (2,) m, the LP's point (y, z), set by _choose_openings
+    M: np.ndarray | None = None            # (3, 3), the fitted shape, set by _fit_shapes
+    d: np.ndarray | None = None            # (3,) m
     shorten: float = 0.0                   # weight of its length along x in the fit (close walls)
 
 
@@ -32,6 +32,7 @@ def _choose_openings(group: _Group, walls_ops: list[list[_Opening]], cap: float)
         t, q = _best_point(list(combo))
         if best is None or t > best[0] + 1e-9:
             best = (t, q, list(combo))
+    assert best is not None  # every wall of a group has a usable opening
     group.t_best, group.point, group.openings = best
     goal = min(group.t_best, cap)
     group.t_goal = goal - min(1e-4, goal / 2)  # a little inside the best, for a strictly feasible QP

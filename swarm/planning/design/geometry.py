@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from scipy.optimize import linprog
@@ -24,6 +25,23 @@ class _Frame:
     E: np.ndarray               # (P, 3) R_i - R_j
 
 
+class _RawOpening(Protocol):
+    """An opening as the corridor gives it (the fields of ``swarm.world.corridor.Opening``)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def y(self) -> float: ...          # m
+    @property
+    def z(self) -> float: ...          # m
+    @property
+    def width(self) -> float: ...      # m
+    @property
+    def height(self) -> float: ...     # m
+    @property
+    def angle_deg(self) -> float: ...
+
+
 @dataclass(frozen=True)
 class _Opening:
     wall: int                   # index in the corridor's wall list
@@ -35,7 +53,7 @@ class _Opening:
     half_h: float
     cos: float
     sin: float
-    raw: object
+    raw: _RawOpening            # the opening as given
 
 
 def _shrunk_openings(wall, wi: int, limits: DroneLimits, margin: float) -> list[_Opening]:

@@ -87,7 +87,7 @@ class Design:
     speed: float                # m/s, cruise
     margin: float               # m
     min_distance: float         # m, the inter-agent distance kept along the maneuver
-    schedule: Schedule = field(repr=False, default=None)
+    schedule: Schedule | None = field(repr=False, default=None)
 
     def report(self) -> str:
         """The per-opening report, as ``swarm design`` prints it."""

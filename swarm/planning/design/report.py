@@ -72,6 +72,7 @@ def _verify(fm, schedule, fr, groups, walls, limits, margin, delta, timing) -> N
 def _fits(k, g: _Group, walls, events, times, schedule, fr, limits, delta) -> list[OpeningFit]:
     """The report of group k's walls."""
     held = [t for t, e in zip(times, events) if e.shape == k]
+    assert g.M is not None and g.d is not None  # _fit_shapes has fitted the group
     P = fr.R @ g.M.T + g.d
     # a fixed number of samples per keyframe interval: the cost does not grow with the duration
     tt = np.unique(np.concatenate([np.linspace(a, b, SAMPLES) for a, b in zip(times, times[1:])] or [times[:1]]))
@@ -80,6 +81,7 @@ def _fits(k, g: _Group, walls, events, times, schedule, fr, limits, delta) -> li
     A = g.M
     c = (g.d - fr.d0) / fr.L
     out = []
+    sv = np.linalg.svd(A, compute_uv=False)  # (3,), the shape's scales
     for wk, op in zip(g.walls, g.openings):
         wi, w = walls[wk]
         d = P[:, 1:] - [op.y, op.z]
@@ -93,7 +95,7 @@ def _fits(k, g: _Group, walls, events, times, schedule, fr, limits, delta) -> li
         others = tuple(walls[j][1].name for j in g.walls if j != wk)
         out.append(OpeningFit(
             wall=w.name, opening=op.name, key=f"world.corridor.wall[{wi}].opening[{op.index}]", shape=A.copy(),
-            offset=c, scale=tuple(float(x) for x in np.linalg.svd(A, compute_uv=False)),
+            offset=c, scale=(float(sv[0]), float(sv[1]), float(sv[2])),
             roll_deg=_roll(P[:, 1:]), extent=(float(np.ptp(u)), float(np.ptp(v))), clearance=clearance,
             hold=(min(held), max(held)), crossing=(t0, t1), speed=float(np.interp(w.x - P[:, 0].mean(), X, V)),
             binding=_binding(g, op, A, delta, limits, others), shared_with=others))

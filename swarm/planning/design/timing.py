@@ -40,7 +40,7 @@ def _min_duration(Pa: np.ndarray, Pb: np.ndarray, va: float, vb: float, env, der
             vel[..., 0] += (va + dv * caps[2])[:, None]
             excess["speed"] = np.linalg.norm(vel, axis=-1).max() / caps[0] - 1
             excess["acceleration"] = np.linalg.norm(acc, axis=-1).max() / caps[1] - 1
-        key = max(excess, key=excess.get)
+        key = max(excess, key=excess.__getitem__)
         return excess[key], key
 
     hi = 0.05

@@ -213,3 +213,40 @@ def test_gamma_u_reports_psi_and_the_eigenvector_condition():
     _, det = gamma_u(beta, ag.A, -2 * np.eye(3), ag.C, 1.0, 0.0)  # W's poles -1 and -2: distinct
     assert set(det) == {"psi", "cond_M", "W_max_real_eig"}
     assert det["psi"] == 1.0 and det["W_max_real_eig"] == pytest.approx(-1.0)
+
+
+def test_a_solver_panic_is_a_gain_error_quoting_the_solvers_own_error_line(monkeypatch):
+    """Clarabel's Rust core can panic (pyo3's PanicException, a BaseException): the refusal names
+    the LMI, quotes the solver's error line from its stderr and names the settings to change;
+    any other BaseException passes on untouched."""
+    import os
+
+    import cvxpy as cp
+
+    class PanicException(BaseException):
+        pass
+
+    def panic(self, *args, **kwargs):
+        os.write(2, b"thread '<unnamed>' panicked at src/solver.rs:12:\nError: matrix not quasidefinite\nnote: ...\n")
+        raise PanicException("called `Result::unwrap()`")
+    monkeypatch.setattr(cp.Problem, "solve", panic)
+    with pytest.raises(GainError) as e:
+        _solve_lmi(-np.eye(2), np.eye(2), 1.0, "the test LMI", 1e-7)
+    _reads(str(e.value), "LMI the test LMI: the solver broke down numerically (Error: matrix not quasidefinite)",
+           "lower the decay rate or the order")
+    assert e.value.key == "gains.decay"
+
+    def quiet_panic(self, *args, **kwargs):  # nothing on stderr: the exception's own words
+        raise PanicException("  called `Result::unwrap()` on an `Err` value  ")
+    monkeypatch.setattr(cp.Problem, "solve", quiet_panic)
+    with pytest.raises(GainError, match=r"numerically \(called `Result::unwrap\(\)` on an `Err` value\);"):
+        _solve_lmi(-np.eye(2), np.eye(2), 1.0, "the test LMI", 1e-7)
+
+    class Other(BaseException):
+        pass
+
+    def other(self, *args, **kwargs):
+        raise Other("not a panic")
+    monkeypatch.setattr(cp.Problem, "solve", other)
+    with pytest.raises(Other):
+        _solve_lmi(-np.eye(2), np.eye(2), 1.0, "the test LMI", 1e-7)

@@ -310,6 +310,7 @@ def _design(args) -> int:
         return 0
     with atomic_path(out) as tmp:
         tmp.write_text(text)
+    assert sc.designed is not None  # designed_toml refuses a scenario that is not designed
     print(sc.designed.report())
     print(f"wrote {out}")
     return 0

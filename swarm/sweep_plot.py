@@ -61,7 +61,9 @@ def sweep_figure(keys, cells: list[dict], path: str | os.PathLike, title: str = 
             ok, runs = _pooled(cells, {keys[0]: v})
             r = ok / runs if runs else float("nan")
             a, b = wilson_interval(ok, runs)
-            rate.append(r), lo.append(r - a), hi.append(b - r)
+            rate.append(r)
+            lo.append(r - a)
+            hi.append(b - r)
         fig, ax = plt.subplots(figsize=(6, 3.8))
         ax.errorbar(x, rate, yerr=[lo, hi], marker="o", capsize=4, color="tab:blue")
         ax.set_xlabel(keys[0])
@@ -73,9 +75,9 @@ def sweep_figure(keys, cells: list[dict], path: str | os.PathLike, title: str = 
     else:
         (xv, _), (yv, _) = _axis(cells, keys[0]), _axis(cells, keys[1])
         grid = [[_pooled(cells, {keys[0]: a, keys[1]: b}) for a in xv] for b in yv]
-        rate = np.array([[ok / n if n else np.nan for ok, n in row] for row in grid])
+        rates = np.array([[ok / n if n else np.nan for ok, n in row] for row in grid])  # (len(yv), len(xv))
         fig, ax = plt.subplots(figsize=(1.1 * len(xv) + 2.5, 0.7 * len(yv) + 2.0))
-        im = ax.imshow(rate, origin="lower", vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
+        im = ax.imshow(rates, origin="lower", vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
         for i, row in enumerate(grid):
             for j, (ok, n) in enumerate(row):
                 ax.text(j, i, f"{ok}/{n}", ha="center", va="center", fontsize=8)

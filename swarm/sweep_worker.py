@@ -26,15 +26,21 @@ from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
+
+if TYPE_CHECKING:
+    from .scenario import Scenario
+    from .world.loop import SwarmSim
 
 __all__ = ["fly_row", "flatten", "KEEP"]
 
 KEEP = 8  # entries per cache
 _CACHES: dict[str, OrderedDict] = {}
 _GAIN_TABLES = ("formation", "dynamics", "gains", "maneuver", "t_start", "duration")
+_T = TypeVar("_T")
 
 
-def _kept(kind: str, key: str, make: Callable[[], object]) -> object:
+def _kept(kind: str, key: str, make: Callable[[], _T]) -> _T:
     """The cached ``kind`` entry ``key``, made (and the oldest dropped) when missing."""
     cache = _CACHES.setdefault(kind, OrderedDict())
     if key in cache:
@@ -63,7 +69,7 @@ def flatten(metrics: Mapping, prefix: str = "") -> dict:
     return out
 
 
-def _scenario(tables: dict, path: str):
+def _scenario(tables: dict, path: str) -> Scenario:
     """The validated scenario of ``tables``; one that asks to be designed (``design = "auto"``) is."""
     from . import scenario as _sc
 
@@ -74,7 +80,7 @@ def _scenario(tables: dict, path: str):
     return _kept("scenario", _digest([path, tables]), make)
 
 
-def _gains(sc, tables: dict):
+def _gains(sc: Scenario, tables: dict):
     from . import build
     key = [tables.get(k) for k in _GAIN_TABLES]
     if sc.initial_error > 0 and sc.gains.c2 is None:  # c2 = "auto" measures the seed's initial errors
@@ -82,7 +88,7 @@ def _gains(sc, tables: dict):
     return _kept("gains", _digest([str(sc.path), key]), lambda: build.make_gains(sc))
 
 
-def _sim(sc, tables: dict):
+def _sim(sc: Scenario, tables: dict) -> SwarmSim:
     """The physics loop of ``sc`` as ``build.make_sim(sc, visual=False)`` builds it, from the kept parts."""
     import numpy as np
 

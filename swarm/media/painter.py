@@ -141,9 +141,9 @@ class Painter:
                 for g in self.wall_geoms]
         self.pane = [np.array([*c[:3], self.PANE_ALPHA], np.float32) for c in rgba]
         self.groups = model.geom_group.copy()
-        walls = corridor.walls if corridor is not None else ()
+        in_order = corridor.walls if corridor is not None else ()
         openings = [Opening3(w.name, w.x, np.array([[w.x, y, z] for op in w.openings for y, z in opening_polygon(op)]))
-                    for w in walls if w.openings]
+                    for w in in_order if w.openings]
         self.aspect = job.width / job.height
         self.director = Director(job.cams, self.aspect, boxes, openings, corridor,
                                  between="front" if len(job.cams) > 1 else "chase")

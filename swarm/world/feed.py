@@ -19,12 +19,13 @@ input u (see ``swarm.world.loop``), as the product ``taylor (J*4, m+1) @ chain (
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from ..planning.planner import Planner
 
-__all__ = ["Interval", "PlanFeed"]
+__all__ = ["Interval", "Feed", "PlanFeed"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,17 @@ class Interval:
     x: np.ndarray
     u: np.ndarray
     after: tuple
+
+
+class Feed(Protocol):
+    """Where the loop takes its references from: ``initial``, then ``next()`` once per planner step
+    (:class:`PlanFeed`, or ``swarm.fleet.PolynomialFeed`` for exported trajectories)."""
+
+    initial: Interval
+
+    def next(self) -> Interval:
+        """The next planner step's interval."""
+        ...
 
 
 class PlanFeed:

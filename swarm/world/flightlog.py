@@ -8,7 +8,7 @@ with the motor model ``ctrl_delivered`` (T, N, 4).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -32,8 +32,8 @@ class FlightLog:
         self._pos, self._quat, self._vel = st.qp[:, :3].copy(), st.qp[:, 3:].copy(), st.qv[:, :3].copy()
         self._wall_x = np.array([w.x for w in walls], dtype=float)[:, None]
         self._reach = np.array([w.thickness / 2 + sim.drone.radius for w in walls], dtype=float)[:, None]
-        self.rows = {k: [] for k in self.KEYS}
-        self.extra = {k: [] for k in self._extra_keys()}
+        self.rows: dict[str, list[Any]] = {k: [] for k in self.KEYS}  # per key its rows: floats or arrays
+        self.extra: dict[str, list[np.ndarray]] = {k: [] for k in self._extra_keys()}
         self.err_sq, self.err_max, self.cnt = 0.0, 0.0, 0
         self.err_drone = np.zeros(sim.n)
         self.min_clear, self.min_inter = np.inf, np.inf

@@ -57,7 +57,7 @@ from ..threads import single_blas_thread
 from . import mjwarnings
 from .disturbance import Disturbances
 from .drone import DroneModel
-from .feed import Interval, PlanFeed
+from .feed import Feed, Interval, PlanFeed
 from .flightlog import FlightLog
 from .metrics import flight_metrics
 from .passages import clearance_in_opening, passage_verdicts
@@ -142,7 +142,7 @@ class SwarmSim:
         self._plain = self.takeoff == 0 and self._du is None  # references straight from the interval
         self._track = self.tracker.on_data(self.data.qpos, self.data.qvel, self.data.xmat, self.state.qp,
                                            self.state.qv, self.state.bodies, self.data.ctrl, acts)
-        self.feed = self._feed(0)
+        self.feed: Feed = self._feed(0)
         self.plan: Interval = self.feed.initial
         self.contacts: list[tuple[float, int, str, str]] = []  # (t, drone, wall, wall geom): first touch of each pair
         self._contact_seen: set = set()
@@ -223,7 +223,7 @@ class SwarmSim:
         mujoco.mj_step(self.model, self.data)
         self.step_count = k = k + 1
         self.t = self._t0 + k * self._dt
-        if self._du_on:  # the input held on [t - dt, t)
+        if self._du_on and self._du is not None:  # the input held on [t - dt, t)
             self._du.advance(self.plan.u.ravel())
         if self.data.ncon:
             self._record_contacts()
@@ -292,8 +292,8 @@ def _simulate(sim: SwarmSim, log_dt: float, progress: bool, timeout: float | Non
     wall_x = np.array([w.x for w in walls], dtype=float)
     hit = np.zeros((len(walls), n), dtype=np.bool_)
     sat_steps = np.zeros(n, dtype=np.int64)
-    crossings = {w.name: [None] * n for w in walls}
-    inside = {w.name: [None] * n for w in walls}
+    crossings: dict[str, list[float | None]] = {w.name: [None] * n for w in walls}  # s, or never
+    inside: dict[str, list[tuple[float, str | None] | None]] = {w.name: [None] * n for w in walls}  # (m, opening)
     log = FlightLog(sim, walls)
     qpos, saturated, step = sim.data.qpos, sim.tracker.saturated, sim.step
     t0 = time.perf_counter()

@@ -159,8 +159,10 @@ def test_an_unobservable_output_names_the_fix_and_the_lmi_it_breaks():
     ag = Integrator(m=2, C=np.hstack([np.zeros((3, 3)), np.eye(3)]))  # velocities only
     with pytest.raises(GainError) as e:
         ag.check()
-    _reads(str(e.value), "(A, C) is not observable", "the position of every axis",
-           "C = [1 0 ... 0] (x) I_3", "A^T H + HA - 2C^T C < 0", "is infeasible")
+    msg = str(e.value)  # the reason, the fix with its formula, the LMI it breaks
+    _reads(msg, "(A, C) is not observable", "the position of every axis (e.g. C = [1 0 ... 0] (x) I_3)",
+           "the observer LMI A^T H + HA - 2C^T C < 0 is infeasible")
+    assert msg.endswith("is infeasible")
     assert e.value.key == "dynamics.C"
 
 

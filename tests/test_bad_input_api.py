@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 import swarm
 import swarm.sweeps as sweeps
 from swarm import build, rules
-from swarm.errors import SwarmError, UsageError
+from swarm.errors import ScenarioError, SwarmError, UsageError
 
 SHORT = {"duration": 1.0}
 
@@ -172,6 +172,8 @@ def test_fly_and_plan_reach_the_flight_exactly_when_every_argument_is_valid(sc, 
             call()
         except _Reached:
             assert ok, (seed, noise, timeout, order)
+        except ScenarioError as exc:  # valid arguments, a scenario that cannot run so (the LMI at order 7)
+            assert ok and "gains." in str(exc) and "\n" not in str(exc), exc
         except (SwarmError, TypeError) as exc:
             assert not ok, exc
             assert "\n" not in str(exc) and str(exc).split(" ")[0].rstrip(":") in (

@@ -199,7 +199,7 @@ def gains():
 
 
 def test_the_gains_report_names_every_lmi_and_every_bound(gains: Gains):
-    """``gains.json`` is written from these names (``swarm design``, ``swarm gains``)."""
+    """``swarm check --json`` reports the gains under these names."""
     assert set(gains.margins) == {"A^T H + H A - 2 C^T C", "A P + P A^T - 2 B B^T", "-H", "-P"}
     assert set(gains.details) == {"poles", "decay", "c1_bound", "c2_bound", "sigma", "zeta", "gamma_m",
                                   "lambda_min_OffT_Off", "observer_poles", "psi", "cond_M", "W_max_real_eig"}

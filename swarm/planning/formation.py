@@ -192,19 +192,19 @@ def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
     w_all: dict[int, np.ndarray] = {}
     omega_f = np.zeros((len(follow), n))
     for row, i in enumerate(follow):
-        nb = nb_clean[i]
+        nbr = nb_clean[i]
         if weights is not None and i in weights:
             w = np.asarray(weights[i], dtype=float)
-            if w.shape != (len(nb),):
-                raise FormationError(f"weights of follower {i}: expected {len(nb)} values, got {w.shape}")
-            resid = np.linalg.norm((r[i][:, None] - r[list(nb)].T) @ w)
+            if w.shape != (len(nbr),):
+                raise FormationError(f"weights of follower {i}: expected {len(nbr)} values, got {w.shape}")
+            resid = np.linalg.norm((r[i][:, None] - r[list(nbr)].T) @ w)
             if not np.any(w != 0) or resid > 1e-6 * max(1.0, np.abs(w).sum() * np.abs(r).max()):
                 raise FormationError(f"weights of follower {i} violate the displacement constraint "
                                      f"sum_j w_ij e_ij = 0 (residual {resid:.3g})")
         else:
-            w = displacement_weights(r, i, nb)
+            w = displacement_weights(r, i, nbr)
         w_all[i] = w
-        omega_f[row, list(nb)] = -w
+        omega_f[row, list(nbr)] = -w
         omega_f[row, i] = w.sum()
 
     omega_fl = omega_f[:, lead]

@@ -91,7 +91,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--order", type=_ORDER, default=None, help="dynamics order m (default: the scenario's)")
     r.add_argument("--drone", default=None, help="quadrotor MJCF (Menagerie per-rotor or thrust-and-moments convention)")
     r.add_argument("--seed", type=_SEED, default=None)
-    r.add_argument("--noise", type=_NONNEGATIVE, default=None, help="std (m) of the measurement noise on y_i")
+    r.add_argument("--noise", type=_checked(rules.NOISE), default=None, help="std (m) of the measurement noise on y_i")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     r.add_argument("--references", default=None, metavar="DIR",
                    help="fly the polynomials `swarm export crazyswarm` wrote to DIR instead of the planner")
@@ -168,7 +168,7 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--timeout", type=_checked(rules.TIMEOUT), default=600.0, help="s of wall time one run may take")
     sw.add_argument("--quiet", action="store_true", help="no progress line or table")
 
-    b = sub.add_parser("bench", help="benchmarks (planner, physics, run, render, design, sweep)")
+    b = sub.add_parser("bench", help="benchmarks (planner, physics, run, render, design, sweep, startup, scale)")
     b.add_argument("what", choices=("planner", "physics", "run", "render", "design", "sweep", "startup", "scale"))
     return p
 

@@ -63,7 +63,7 @@ def _finite(v) -> bool:
 
 
 SEED = Rule("seed", int, "a whole number >= 0 (below 2**63)", lambda v: 0 <= v < 2 ** 63)
-NOISE = Rule("noise", float, "a finite number >= 0 (m)", lambda v: _finite(v) and v >= 0)
+NOISE = Rule("noise", float, "a number in [0, 10000] (m)", lambda v: _finite(v) and 0 <= v <= 1e4)
 ORDER = Rule("order", int, "a whole number between 1 and 8", lambda v: 1 <= v <= 8)
 TIMEOUT = Rule("timeout", float, "a finite number > 0 (s)", lambda v: _finite(v) and v > 0)
 COUNT = Rule("count", int, "a whole number > 0", lambda v: v > 0)

@@ -94,7 +94,7 @@ def test_file_that_is_not_utf8(tmp_path, capsys):
     (["run", "--seed", "-1"], r"--seed: '-1': must be a whole number >= 0 \(below 2\*\*63\)"),
     (["render", "--duration", "-1"], r"--duration: '-1': must be a finite number > 0"),
     (["track", "--duration", "-1", "--out", "x"], r"--duration"),
-    (["run", "--noise", "-1"], r"--noise: '-1': must be a finite number >= 0"),
+    (["run", "--noise", "-1"], r"--noise: '-1': must be a number in \[0, 10000\] \(m\)"),
     (["run", "--noise", "nan"], r"--noise: 'nan'"),
     (["track", "--speed", "nan", "--out", "x"], r"--speed: 'nan'"),
     (["run", "--bogus"], r"unrecognized arguments: --bogus"),
@@ -106,7 +106,7 @@ def test_command_line_arguments(capsys, argv, match):
 
 
 def test_seed_minus_one_in_the_file(tmp_path, capsys):
-    _refused(capsys, "check", _file(tmp_path, PAPER.replace("seed = 0", "seed = -1")), match=r": seed: must be >= 0")
+    _refused(capsys, "check", _file(tmp_path, PAPER.replace("seed = 0", "seed = -1")), match=r": seed: must be a whole number >= 0")
 
 
 def test_output_paths(tmp_path, capsys):
@@ -404,7 +404,7 @@ def test_mutated_paper_loads_or_is_refused_on_one_line(tmp_path_factory, text):
     ("duration=1e9", "duration", r"at most 3600 s"),
     ("t_start=1e300", "t_start", r"within \[-1e\+06, 1e\+06\]"),
     ("maneuver.smoothness=100", "maneuver.smoothness", r"between order 4 and 12"),
-    ("noise=1e300", "noise", r"at most 10000 m"),
+    ("noise=1e300", "noise", r"must be a number in \[0, 10000\] \(m\)"),
     ("gains.c1=1e300", "gains.c1", r"at most 1e\+06"),
     ("gains.decay=1e9", "gains.decay", r"at most 1e\+06 1/s"),
     ("maneuver.keyframe[1].velocity=[1e9,0,0]", "maneuver.keyframe[1].velocity", r"1e\+09 m/s in the world"),

@@ -4,7 +4,6 @@ that hold along the whole maneuver (it covers the start; no two agents meet)."""
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..planning.formation import FollowerMatrix
 from ..planning.maneuver import Keyframe, ManeuverError, Schedule, rotation_from_axis_angle, rotation_from_rpy
@@ -137,6 +136,7 @@ def no_collocated_agents(root: Reader, fm: FollowerMatrix, schedule: Schedule, t
     pos = desired_positions(fm, schedule, ts_arr, 0)[0]  # (T, n, 3)
     extent = float(np.ptp(fm.nominal, axis=0).max()) or 1.0
     tol = 1e-3 * extent
+    from scipy.spatial import cKDTree  # here: scipy.spatial costs 0.14 s of every scenario's import
     for t, p in zip(ts_arr, pos):
         if not np.all(np.isfinite(p)):
             raise root.err("maneuver", f"the agents' targets are not finite at t = {t:.3f} s")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import rules
 from ..planning.dynamics import Integrator
 from ..planning.formation import FollowerMatrix, FormationError, follower_matrix
 from ..planning.planner import LAWS, SWITCHINGS, boundary_layer_rule
@@ -27,7 +28,7 @@ from .reader import Reader, all_numbers, describe
 
 __all__ = ["header", "formation", "dynamics", "gains", "rates", "success"]
 
-_SEED = Check("0 .. 2^63 - 1", lambda v: 0 <= v < 2 ** 63, "must be >= 0")
+_SEED = Check(rules.SEED.need, rules.SEED.accepts, f"must be {rules.SEED.need}")  # the rule --seed and seed= follow
 
 
 def header(root: Reader, path: Path, design: bool = False) -> dict:
@@ -45,7 +46,8 @@ def header(root: Reader, path: Path, design: bool = False) -> dict:
         "duration", float, check=up_to(MAX_DURATION, "s", strict_low=True),
         default_text='required (computed with maneuver.design = "auto")',
         doc="s, length of the run from t_start")
-    noise = root.get("noise", float, 0.0, check=up_to(MAX_LENGTH, "m"),
+    noise = root.get("noise", float, 0.0, check=Check(rules.NOISE.need, rules.NOISE.accepts,
+                                                       f"must be {rules.NOISE.need}"),
                      doc="m, standard deviation of the drones' position measurement noise")
     return dict(name=name, description=description, path=path, seed=seed, t_start=t_start, duration=duration,
                 noise=noise)

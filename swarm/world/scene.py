@@ -19,8 +19,8 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from numba import njit
 
+from ..compiled import compiled
 from .corridor import Corridor, Wall
 from .drone import load_drone
 from .walls import opening_polygon, wall_pieces
@@ -411,6 +411,4 @@ def _add_wall(spec: mujoco.MjSpec, corridor: Corridor, wall: Wall, frames: bool 
     return names
 
 
-# Compiled here, not by decorators: mutation testing (mutmut) leaves decorated functions alone,
-# and runs these as Python under NUMBA_DISABLE_JIT=1 (docs/mutation.md).
-_wrench_into = njit(cache=True)(_wrench_into)
+_wrench_into = compiled(_wrench_into)

@@ -114,7 +114,8 @@ def store_entry(kind: str, key: str, arrays: dict[str, np.ndarray], meta: dict) 
         return False
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, **{_KEY: np.array(key), "__meta__": np.array(text)}, **arrays)
+            entries: dict[str, np.ndarray] = {_KEY: np.array(key), "__meta__": np.array(text), **arrays}
+            np.savez(f, **entries)  # type: ignore[arg-type]  # numpy's stub reads **kwds as allow_pickle
         os.replace(tmp, final)
         return True
     except OSError:

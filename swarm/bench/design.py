@@ -25,6 +25,7 @@ def bench_design() -> None:
             design(sc)
             runs.append(time.perf_counter() - t0)
         runs.sort()
-        print(f"design {name} ({sc.formation.n} agents, {len(sc.corridor.walls)} walls, {len(done.schedule.keyframes)} "
+        walls = len(sc.corridor.walls) if sc.corridor is not None else 0
+        print(f"design {name} ({sc.formation.n} agents, {walls} walls, {len(done.schedule.keyframes)} "
               f"keyframes): {runs[2]:.2f} s, median of 5 ({runs[0]:.2f}-{runs[-1]:.2f}); first call in the process "
               f"{first:.2f} s (cvxpy's import included)")

@@ -97,7 +97,8 @@ def bench_scale() -> None:
             phys, mode = physics_step(n)
             plan = planner_step(n)
             rows.append((n, mode, phys, plan))
-    base = {k: rows[[r[0] for r in rows].index(70)][k] / 70 for k in (2, 3)}
+    at70 = rows[[r[0] for r in rows].index(70)]
+    base = {2: float(at70[2]) / 70, 3: float(at70[3]) / 70}
     print(f"scale (median of {REPEATS}; physics at {PHYSICS_DT * 1e3:g} ms, planner at {PLANNER_DT * 1e3:g} ms)")
     print(f"{'N':>5}  {'thrusts':8}  {'physics us/drone-step':>21}  {'vs N=70':>7}  {'real time':>9}  "
           f"{'planner us/agent-step':>21}  {'vs N=70':>7}  {'real time':>9}")

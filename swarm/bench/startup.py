@@ -64,7 +64,7 @@ def phase_times(name: str, out: str) -> dict:
             return load(self, sig, target_context)
         finally:
             leave()
-    caching.Cache.load_overload = timed_load
+    caching.Cache.load_overload = timed_load  # type: ignore[method-assign]  # the instrument, in this process only
     import numpy as np
 
     from .. import build, scenario

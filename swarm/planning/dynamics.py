@@ -283,7 +283,7 @@ def design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, *, 
     c1v = c1_margin * c1_bound if c1 is None else float(c1)
     gu, det = gamma_u(beta, A, L, C, zeta, gamma_m)
     n_l = sigma.shape[1]
-    sig = float(np.max(np.abs(sigma))) if sigma.size else 0.0
+    sig = float(np.abs(sigma).max(initial=0.0))
     c2_bound = n_l * sig * gu
     c2v = c2_bound if c2 is None else float(c2)
     details = {"poles": np.asarray(poles).real.tolist(), "decay": decay, "c1_bound": c1_bound,

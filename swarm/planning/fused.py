@@ -53,7 +53,9 @@ class FusedRK4:
                 args = [z_s, z_r, z_n, z_g]
                 args[kind] = e.reshape(shape)
                 ds, u, v = pl._rhs(*args)
-                d.append(ds), uu.append(u.ravel()), vv.append(v.ravel())
+                d.append(ds)
+                uu.append(u.ravel())
+                vv.append(v.ravel())
             return np.array(d).T, np.array(uu).T, np.array(vv).T
 
         M, Us, Ks = probe(0, N, (N,))
@@ -81,7 +83,7 @@ class FusedRK4:
             self._init_explicit(M, M2, Ks, E, F, G, gk, G1, I, h)
         self.Us, self.Ur, self.Ug = Us, Ur, Ug
         self.N, self.S = N, S
-        self._last = None
+        self._last: tuple[np.ndarray, int] | None = None
         self._z = np.zeros(N + 4 * S)           # explicit: [s; sigma_1..4]
         self._sigma = np.zeros(S)               # implicit: the held sigma (warm start of the next step)
         self._y, self._a = np.zeros(N), np.zeros(S)

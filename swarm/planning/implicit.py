@@ -31,7 +31,7 @@ class SigmaResponse:
     (a greedy colouring). Under the Omega_bar laws that is every follower: three probes.
     """
 
-    def __init__(self, pl: "Planner"):
+    def __init__(self, pl: Planner):
         nf, nl, m3, N = pl.nf, pl.nl, 3 * pl.m, pl.s.size
         self.zero = np.zeros((nf, 3))
         hop = sp.csr_matrix((np.abs(pl._Wff) > 0) | np.eye(nf, dtype=bool), dtype=float)
@@ -45,7 +45,12 @@ class SigmaResponse:
                                *[2 * pl.n * m3 + e * m3 + np.arange(m3)
                                  for e in np.flatnonzero(pl.edges[:, 0] == nl + a)]]) for a in range(nf)]
         z_r, z_n = np.zeros((3, nl, 3)), np.zeros((pl.n, pl.agent.C.shape[0]))
-        lam_r, lam_c, lam_v, gam_r, gam_c, gam_v = [], [], [], [], [], []
+        lam_r: list[np.ndarray] = []
+        lam_c: list[np.ndarray] = []
+        lam_v: list[np.ndarray] = []
+        gam_r: list[np.ndarray] = []
+        gam_c: list[np.ndarray] = []
+        gam_v: list[np.ndarray] = []
         for c in range(colour.max() + 1 if nf else 0):
             members = np.flatnonzero(colour == c)
             for k in range(3):
@@ -62,21 +67,22 @@ class SigmaResponse:
                     seen_s[rows], seen_v[vrows] = True, True
                     for r_, c_, v_, idx, vals in ((lam_r, lam_c, lam_v, rows, ds), (gam_r, gam_c, gam_v, vrows, dv)):
                         nz = idx[vals[idx] != 0]
-                        r_.append(nz), c_.append(np.full(nz.size, col)), v_.append(vals[nz])
+                        r_.append(nz)
+                        c_.append(np.full(nz.size, col))
+                        v_.append(vals[nz])
                 if np.any(ds[~seen_s]) or np.any(dv[~seen_v]):  # pragma: no cover - a structure bug
                     raise RuntimeError("implicit switching: a follower's sigma moved states outside its "
                                        "coupling neighbourhood")
-        cat = (lambda x: np.concatenate(x) if x else np.zeros(0))
         S = 3 * nf
-        self.lam = sp.csr_matrix((cat(lam_v), (cat(lam_r).astype(int), cat(lam_c).astype(int))), shape=(N, S))
-        gam = sp.csr_matrix((cat(gam_v), (cat(gam_r).astype(int), cat(gam_c).astype(int))), shape=(S, S))
+        self.lam = sp.csr_matrix((_cat(lam_v), (_cat(lam_r).astype(int), _cat(lam_c).astype(int))), shape=(N, S))
+        gam = sp.csr_matrix((_cat(gam_v), (_cat(gam_r).astype(int), _cat(gam_c).astype(int))), shape=(S, S))
         gam.sort_indices()
         self.gam = gam
         self.diag = gam.diagonal()
         require_negative_diagonal(self.diag)
         self.tol, self.max_sweeps = pl.config.relay_tol, pl.config.relay_max_sweeps
 
-    def step(self, pl: "Planner", rho, noise, comm):
+    def step(self, pl: Planner, rho, noise, comm):
         """The implicit step from ``pl.s``: s0+ (sigma = 0), a = v(s0+), sigma in Sgn(a + Gam sigma)
         from the warm start ``pl.sigma`` (Gauss-Seidel sweeps; block principal pivoting where they
         did not settle), s+ = s0+ + Lam sigma. One compiled call in the common case. Returns
@@ -108,3 +114,8 @@ def greedy_colouring(conflict) -> np.ndarray:
             c += 1
         colour[a] = c
     return colour
+
+
+def _cat(parts: list[np.ndarray]) -> np.ndarray:
+    """The parts end to end (none: an empty array)."""
+    return np.concatenate(parts) if parts else np.zeros(0)

@@ -176,7 +176,6 @@ class Schedule:
         self.keyframes = list(keyframes)
         self.start_translation = np.asarray(start_translation, dtype=float)
         self.smoothness = int(smoothness)
-        self.n_leaders = n_l
         self._s = smoothstep(self.smoothness)
         self._sint = self._s.integ()
         self._sder = [self._s.deriv(j) if j else self._s for j in range(self.smoothness + 3)]

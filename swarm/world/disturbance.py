@@ -198,7 +198,8 @@ class Gusts:
             self.chol[a] = _sqrt_psd(self.phi[a] @ E[:2, 2:])
             x0[a] = _sqrt_psd(P) @ rng.standard_normal((2, n))
         self.x = x0
-        self._noise, self._k = None, 0
+        self._noise: np.ndarray | None = None
+        self._k = 0
 
     def noise(self) -> np.ndarray:
         """The white noise (3, 2, n) of the next step (drawn 1024 steps at a time)."""

@@ -17,13 +17,13 @@ if TYPE_CHECKING:
 __all__ = ["flight_metrics", "fault_records", "contact_records"]
 
 
-def contact_records(sim: "SwarmSim") -> tuple[Contact, ...]:
+def contact_records(sim: SwarmSim) -> tuple[Contact, ...]:
     """The run's first touches: wall ones, then drone ones (times rounded to 0.1 ms)."""
     return tuple([Contact(t=round(t, 4), drone=i, wall=w, geom=g) for t, i, w, g in sim.contacts]
                  + [Contact(t=round(t, 4), drone=i, other_drone=j) for t, i, j in sim.drone_contacts])
 
 
-def flight_metrics(sim: "SwarmSim", log: "FlightLog", arrays: dict, passages: tuple[Passage, ...], sat_steps,
+def flight_metrics(sim: SwarmSim, log: FlightLog, arrays: dict, passages: tuple[Passage, ...], sat_steps,
                    steps: int, total: float, wall: float) -> FlightMetrics:
     """The metrics of a finished run: ``steps`` physics steps, ``total`` s simulated in ``wall`` s."""
     sc, n = sim.sc, sim.n

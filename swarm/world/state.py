@@ -18,7 +18,7 @@ class DroneState:
         self.qv = scene.drone_qvel[:, None] + np.arange(6)[None, :]
         self.bodies = scene.drone_bodies
 
-    def read(self, data):
+    def read(self, data) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(pos (N, 3), vel (N, 3), rotation matrices (N, 3, 3), angular velocity (N, 3))."""
         qpos = data.qpos[self.qp]
         qvel = data.qvel[self.qv]

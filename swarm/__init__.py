@@ -35,23 +35,52 @@ if TYPE_CHECKING:  # for type checkers and the API docs; at run time each name l
 
 # public name -> the module that defines it
 _NAMES = {
-    "load_scenario": "api", "design": "api", "designed_toml": "api", "fly": "api", "plan": "api",
-    "sweep": "sweeps", "SweepResult": "sweeps",
-    "FlightResult": "results", "PlanResult": "results", "PlanMetrics": "results",
-    "FlightMetrics": "world.records", "Passage": "world.records", "Contact": "world.records",
-    "Scenario": "scenario", "ScenarioError": "scenario",
-    "SwarmError": "errors", "UsageError": "errors",
+    "load_scenario": "api",
+    "design": "api",
+    "designed_toml": "api",
+    "fly": "api",
+    "plan": "api",
+    "sweep": "sweeps",
+    "SweepResult": "sweeps",
+    "FlightResult": "results",
+    "PlanResult": "results",
+    "PlanMetrics": "results",
+    "FlightMetrics": "world.records",
+    "Passage": "world.records",
+    "Contact": "world.records",
+    "Scenario": "scenario",
+    "ScenarioError": "scenario",
+    "SwarmError": "errors",
+    "UsageError": "errors",
     "export_crazyswarm": "fleet.crazyswarm",
 }
 
-__all__ = ["load_scenario", "design", "designed_toml", "fly", "plan", "sweep", "SweepResult", "FlightResult",
-           "PlanResult", "PlanMetrics", "FlightMetrics", "Passage", "Contact", "Scenario", "ScenarioError",
-           "SwarmError", "UsageError", "export_crazyswarm"]
+__all__ = [
+    "load_scenario",
+    "design",
+    "designed_toml",
+    "fly",
+    "plan",
+    "sweep",
+    "SweepResult",
+    "FlightResult",
+    "PlanResult",
+    "PlanMetrics",
+    "FlightMetrics",
+    "Passage",
+    "Contact",
+    "Scenario",
+    "ScenarioError",
+    "SwarmError",
+    "UsageError",
+    "export_crazyswarm",
+]
 
 
 def __getattr__(name: str):
     if name in _NAMES:
         import importlib
+
         value = getattr(importlib.import_module(f".{_NAMES[name]}", __name__), name)
         globals()[name] = value
         return value

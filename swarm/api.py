@@ -29,8 +29,17 @@ from .planning.targets import desired_positions, formation_error_final
 from .results import FlightResult, PlanMetrics, PlanResult
 from .scenario import Scenario
 
-__all__ = ["load_scenario", "design", "designed_toml", "fly", "plan", "check", "check_planner", "check_flight",
-           "flight_of"]
+__all__ = [
+    "load_scenario",
+    "design",
+    "designed_toml",
+    "fly",
+    "plan",
+    "check",
+    "check_planner",
+    "check_flight",
+    "flight_of",
+]
 
 
 def design(scenario: Scenario) -> Scenario:
@@ -47,19 +56,35 @@ def design(scenario: Scenario) -> Scenario:
     from .planning.design import DesignError, DroneLimits, design_maneuver  # loads scipy.optimize, cvxpy
     from .world.drone import load_drone  # MuJoCo: the drone's radius and thrust come from its model
     from .world.tracker import TrackerGains
+
     spec = scenario.design
     if spec is None:
-        raise _scenario.ScenarioError(f"{scenario.path}: maneuver: has its keyframes: nothing to design "
-                                      '(write design = "auto" and a speed instead of the keyframes)')
+        raise _scenario.ScenarioError(
+            f"{scenario.path}: maneuver: has its keyframes: nothing to design "
+            '(write design = "auto" and a speed instead of the keyframes)'
+        )
     drone = load_drone(scenario.drone)
-    limits = DroneLimits(radius=drone.radius, max_thrust_accel=drone.max_thrust / drone.mass,
-                         max_tilt_deg=TrackerGains().max_tilt_deg,
-                         bounding_radius=drone.bounding_radius, max_speed=spec.max_speed, max_accel=spec.max_accel)
+    limits = DroneLimits(
+        radius=drone.radius,
+        max_thrust_accel=drone.max_thrust / drone.mass,
+        max_tilt_deg=TrackerGains().max_tilt_deg,
+        bounding_radius=drone.bounding_radius,
+        max_speed=spec.max_speed,
+        max_accel=spec.max_accel,
+    )
     try:
-        done = design_maneuver(scenario.formation, scenario.corridor, limits, speed=spec.speed, margin=spec.margin,
-                               start_translation=scenario.schedule.start_translation, t_start=scenario.t_start,
-                               length_scale=scenario.length_scale, altitude=scenario.altitude,
-                               smoothness=scenario.schedule.smoothness)
+        done = design_maneuver(
+            scenario.formation,
+            scenario.corridor,
+            limits,
+            speed=spec.speed,
+            margin=spec.margin,
+            start_translation=scenario.schedule.start_translation,
+            t_start=scenario.t_start,
+            length_scale=scenario.length_scale,
+            altitude=scenario.altitude,
+            smoothness=scenario.schedule.smoothness,
+        )
     except DesignError as exc:
         raise _scenario.ScenarioError(f"{scenario.path}: {exc.key}: {exc}") from None
     sc = replace(_scenario.from_tables(_designed_tables(scenario, done), scenario.path), designed=done)
@@ -70,14 +95,21 @@ def design(scenario: Scenario) -> Scenario:
 def _designed_tables(sc: Scenario, done) -> dict:
     """``sc``'s tables with the design written out: keyframes, t_start and duration."""
     tables = copy.deepcopy(sc.source)
-    mv = {k: v for k, v in tables.get("maneuver", {}).items() if k not in ("design", "speed", "margin", "max_speed", "max_accel")}
+    mv = {
+        k: v
+        for k, v in tables.get("maneuver", {}).items()
+        if k not in ("design", "speed", "margin", "max_speed", "max_accel")
+    }
     mv["start_translation"] = [float(v) for v in done.start_translation]
     nominal = sc.formation.nominal[list(sc.formation.leaders)]
     keys = []
     for i, k in enumerate(done.keyframes):
-        kf = {"t": float(k.t), **({"scale": 1.0, "rpy_deg": [0.0, 0.0, 0.0]} if i == 0 else {}),
-              "velocity": [float(v) for v in k.velocity],
-              "shape": "nominal" if np.array_equal(k.shape, nominal) else k.shape.tolist()}
+        kf = {
+            "t": float(k.t),
+            **({"scale": 1.0, "rpy_deg": [0.0, 0.0, 0.0]} if i == 0 else {}),
+            "velocity": [float(v) for v in k.velocity],
+            "shape": "nominal" if np.array_equal(k.shape, nominal) else k.shape.tolist(),
+        }
         keys.append(kf)
     tables["maneuver"] = {**mv, "keyframe": keys}
     tables.update(t_start=float(done.t_start), duration=float(done.duration))
@@ -89,15 +121,22 @@ def designed_toml(sc: Scenario) -> str:
     as the header comment and a comment on every keyframe. It loads to the same scenario."""
     _scenario_arg(sc, "sc")
     from .planning.design import SETTLE_END  # planning.design loads scipy.optimize: only when designing
+
     done = sc.designed
     if done is None:
         raise UsageError(f"{sc.path}: not a designed scenario (swarm.design gives one)")
-    head = [f"# scenario {sc.name!r} designed by `swarm design` from {sc.path.name} (design = \"auto\", "
-            f"speed = {done.speed:g}, margin = {done.margin:g}).", "# Edit the keyframes freely: this file no longer "
-            "designs itself. a(t) = 1 and Q(t) = I throughout: each fitted", "# shape's affine map A r + c of the "
-            "nominal is in the leaders' shape g_l = A r_l + c.", "#"] + [f"# {ln}" for ln in done.report().splitlines()]
-    notes = {"duration": f"s: until the formation is at rest, plus {SETTLE_END:g} s for the followers to settle",
-             "maneuver.keyframe": list(done.comments)}
+    head = [
+        f'# scenario {sc.name!r} designed by `swarm design` from {sc.path.name} (design = "auto", '
+        f"speed = {done.speed:g}, margin = {done.margin:g}).",
+        "# Edit the keyframes freely: this file no longer "
+        "designs itself. a(t) = 1 and Q(t) = I throughout: each fitted",
+        "# shape's affine map A r + c of the nominal is in the leaders' shape g_l = A r_l + c.",
+        "#",
+    ] + [f"# {ln}" for ln in done.report().splitlines()]
+    notes = {
+        "duration": f"s: until the formation is at rest, plus {SETTLE_END:g} s for the followers to settle",
+        "maneuver.keyframe": list(done.comments),
+    }
     return _scenario.to_toml(sc.source, notes, header="\n".join(head))
 
 
@@ -112,9 +151,16 @@ def load_scenario(name_or_path: str | os.PathLike = "paper", overrides: Mapping[
     return _scenario.load(rules.path_arg(name_or_path, "name_or_path"), rules.overrides(overrides))
 
 
-def fly(scenario: Scenario, drone: str | os.PathLike | None = None, seed: int | None = None,
-        noise: float | None = None, progress: bool = False, timeout: float | None = None,
-        references: str | os.PathLike | None = None, view: bool | int = False) -> FlightResult:
+def fly(
+    scenario: Scenario,
+    drone: str | os.PathLike | None = None,
+    seed: int | None = None,
+    noise: float | None = None,
+    progress: bool = False,
+    timeout: float | None = None,
+    references: str | os.PathLike | None = None,
+    view: bool | int = False,
+) -> FlightResult:
     """Fly ``scenario`` in MuJoCo physics: the planner's references, one tracker per drone.
 
     Args:
@@ -148,20 +194,24 @@ def fly(scenario: Scenario, drone: str | os.PathLike | None = None, seed: int | 
     sim = build.make_sim(sc, visual=False, gains=gains)  # nobody renders this flight
     if ref_dir is not None:
         from .fleet import PolynomialFeed
+
         sim.feed = PolynomialFeed(sc, ref_dir)
         sim.plan = sim.feed.initial
     return flight_of(sc, sim, progress=progress, timeout=timeout, port=port)
 
 
-def flight_of(sc: Scenario, sim, progress: bool = False, timeout: float | None = None,
-              port: int | None = None) -> FlightResult:
+def flight_of(
+    sc: Scenario, sim, progress: bool = False, timeout: float | None = None, port: int | None = None
+) -> FlightResult:
     """Fly the built physics loop ``sim`` of ``sc`` (from ``build.make_sim``) to its result; the
     scene's notes and MuJoCo's warnings (one line) are the result's ``notes``."""
     from .world.loop import simulate  # the world loads MuJoCo: only when flying
+
     if port is None:
         flight = simulate(sim, progress=progress, timeout=timeout)
     else:
         from .media.view import LiveView
+
         with LiveView.for_scenario(sc, port=port) as live:
             flight = simulate(sim, progress=progress, timeout=timeout, observer=live.observe)
     notes = tuple(sim.scene.notes) + ((flight.mujoco_warnings,) if flight.mujoco_warnings else ())
@@ -179,8 +229,9 @@ def _view_port(view: object) -> int | None:
 
 def _scenario_arg(sc: object, what: str = "scenario") -> Scenario:
     if not isinstance(sc, Scenario):
-        raise TypeError(f"{what}: expected a Scenario (from swarm.load_scenario), got {type(sc).__name__} "
-                        f"{repr(sc)[:40]}")
+        raise TypeError(
+            f"{what}: expected a Scenario (from swarm.load_scenario), got {type(sc).__name__} {repr(sc)[:40]}"
+        )
     return sc
 
 
@@ -209,11 +260,17 @@ def check_flight(sc: Scenario) -> None:
     start, targets inside the corridor and within the drone's thrust and tilt."""
     from .world.drone import load_drone  # MuJoCo: only when flying
     from .world.preflight import preflight
+
     preflight(sc, load_drone(sc.drone), build.start_positions(sc))
 
 
-def plan(scenario: Scenario, order: int | None = None, seed: int | None = None, noise: float | None = None,
-         switching: str | None = None) -> PlanResult:
+def plan(
+    scenario: Scenario,
+    order: int | None = None,
+    seed: int | None = None,
+    noise: float | None = None,
+    switching: str | None = None,
+) -> PlanResult:
     """Run the planner alone over the scenario's maneuver (no MuJoCo).
 
     Args:
@@ -240,13 +297,24 @@ def plan(scenario: Scenario, order: int | None = None, seed: int | None = None, 
     lead, fol = list(fm.leaders), list(fm.followers)
     lead_final, fol_final = float(err[-1, lead].max()), float(err[-1, fol].max())
     metrics = PlanMetrics(
-        scenario=sc.name, mode="planner-only", order=sc.agent.m, law=sc.law, switching=planner.config.switching,
-        c2=planner.c2, dt=planner.config.dt, n=fm.n,
-        sim_time_s=sc.duration, wall_time_s=wall, real_time_factor=sc.duration / wall,
-        leader_error_final=lead_final, follower_error_final=fol_final,
+        scenario=sc.name,
+        mode="planner-only",
+        order=sc.agent.m,
+        law=sc.law,
+        switching=planner.config.switching,
+        c2=planner.c2,
+        dt=planner.config.dt,
+        n=fm.n,
+        sim_time_s=sc.duration,
+        wall_time_s=wall,
+        real_time_factor=sc.duration / wall,
+        leader_error_final=lead_final,
+        follower_error_final=fol_final,
         formation_error_final=formation_error_final(fm, states),
-        leader_error_max=float(err[:, lead].max()), follower_error_max=float(err[:, fol].max()),
-        success=bool(max(lead_final, fol_final) < sc.success.planner_error))
+        leader_error_max=float(err[:, lead].max()),
+        follower_error_max=float(err[:, fol].max()),
+        success=bool(max(lead_final, fol_final) < sc.success.planner_error),
+    )
     return PlanResult(scenario=sc, metrics=metrics, t=t, states=states, inputs=inputs, switching=sw, reference=ref)
 
 

@@ -24,8 +24,17 @@ from .seeds import stream
 if TYPE_CHECKING:
     from .world.loop import SwarmSim
 
-__all__ = ["with_order", "make_gains", "cached_design_gains", "initial_states", "make_planner", "gamma_m",
-           "leader_input_sup", "start_positions", "make_sim"]
+__all__ = [
+    "with_order",
+    "make_gains",
+    "cached_design_gains",
+    "initial_states",
+    "make_planner",
+    "gamma_m",
+    "leader_input_sup",
+    "start_positions",
+    "make_sim",
+]
 
 
 def with_order(sc: Scenario, order: int | None) -> Scenario:
@@ -68,8 +77,18 @@ def make_gains(sc: Scenario) -> Gains:
     n_l sigma gamma_u stays in ``details["c2_bound"]``."""
     g = sc.gains
     try:
-        gains = cached_design_gains(sc.agent, sc.formation.omega_ff, sc.formation.sigma_matrix, poles=g.poles,
-                                    decay=g.decay, zeta=g.zeta, gamma_m=gamma_m(sc), c1=g.c1, c2=g.c2, law=sc.law)
+        gains = cached_design_gains(
+            sc.agent,
+            sc.formation.omega_ff,
+            sc.formation.sigma_matrix,
+            poles=g.poles,
+            decay=g.decay,
+            zeta=g.zeta,
+            gamma_m=gamma_m(sc),
+            c1=g.c1,
+            c2=g.c2,
+            law=sc.law,
+        )
     except GainError as exc:  # a scenario's gains: FILE: key: reason like every scenario error
         raise ScenarioError(f"{sc.path}: {exc.key}: {exc}") from None
     if g.c2 is not None:
@@ -77,8 +96,9 @@ def make_gains(sc: Scenario) -> Gains:
     sup = leader_input_sup(sc, gains)
     n_l, sig = len(sc.formation.leaders), gains.details["sigma"]
     c2 = c2_measured(n_l, sig, sup["u_l_sup"])
-    return replace(gains, c2=c2, details={**gains.details, "c2_method": "auto", "c2_margin": C2_MARGIN,
-                                          "n_l": n_l, **sup})
+    return replace(
+        gains, c2=c2, details={**gains.details, "c2_method": "auto", "c2_margin": C2_MARGIN, "n_l": n_l, **sup}
+    )
 
 
 _GAIN_ARRAYS = ("beta", "L", "K", "H", "P")
@@ -97,11 +117,20 @@ def _gains_key(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, optio
             return version(dist)
         except PackageNotFoundError:
             return "absent"
-    return content_key("gains", {
-        "m": agent.m, "C": np.asarray(agent.C, dtype=float), "omega_ff": np.asarray(omega_ff, dtype=float),
-        "sigma": np.asarray(sigma, dtype=float), "options": options, "swarm": __version__,
-        "code": Path(dynamics.__file__).read_bytes(),
-        "versions": [ver(d) for d in ("numpy", "scipy", "cvxpy", "clarabel")]})
+
+    return content_key(
+        "gains",
+        {
+            "m": agent.m,
+            "C": np.asarray(agent.C, dtype=float),
+            "omega_ff": np.asarray(omega_ff, dtype=float),
+            "sigma": np.asarray(sigma, dtype=float),
+            "options": options,
+            "swarm": __version__,
+            "code": Path(dynamics.__file__).read_bytes(),
+            "versions": [ver(d) for d in ("numpy", "scipy", "cvxpy", "clarabel")],
+        },
+    )
 
 
 def _gains_of_entry(arrays: dict, meta: dict, agent: Integrator) -> Gains | None:
@@ -110,18 +139,29 @@ def _gains_of_entry(arrays: dict, meta: dict, agent: Integrator) -> Gains | None
     m3, q = 3 * agent.m, agent.C.shape[0]
     shapes = {"beta": (agent.m,), "L": (m3, q), "K": (3, m3), "H": (m3, m3), "P": (m3, m3)}
     try:
-        if set(arrays) != set(shapes) or not all(arrays[k].shape == shapes[k] and arrays[k].dtype == np.float64
-                                                 and np.isfinite(arrays[k]).all() for k in shapes):
+        if set(arrays) != set(shapes) or not all(
+            arrays[k].shape == shapes[k] and arrays[k].dtype == np.float64 and np.isfinite(arrays[k]).all()
+            for k in shapes
+        ):
             return None
         margins, details = meta["margins"], meta["details"]
         numbers = [meta["c1"], meta["c2"], meta["gamma_u"]]
-        if not (isinstance(details, dict) and all(isinstance(v, float) for v in numbers)
-                and all(isinstance(v, float) and v < 0 for v in margins.values())):
+        if not (
+            isinstance(details, dict)
+            and all(isinstance(v, float) for v in numbers)
+            and all(isinstance(v, float) and v < 0 for v in margins.values())
+        ):
             return None
     except (KeyError, AttributeError, TypeError):
         return None
-    return Gains(**{k: arrays[k] for k in _GAIN_ARRAYS}, c1=numbers[0], c2=numbers[1], gamma_u=numbers[2],
-                 margins=margins, details=details)
+    return Gains(
+        **{k: arrays[k] for k in _GAIN_ARRAYS},
+        c1=numbers[0],
+        c2=numbers[1],
+        gamma_u=numbers[2],
+        margins=margins,
+        details=details,
+    )
 
 
 def cached_design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, **options) -> Gains:
@@ -139,9 +179,12 @@ def cached_design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarr
     if gains is not None:
         return gains
     gains = design_gains(agent, omega_ff, sigma, **options)
-    store_entry("gains", key, {k: getattr(gains, k) for k in _GAIN_ARRAYS},
-                {"c1": gains.c1, "c2": gains.c2, "gamma_u": gains.gamma_u, "margins": gains.margins,
-                 "details": gains.details})
+    store_entry(
+        "gains",
+        key,
+        {k: getattr(gains, k) for k in _GAIN_ARRAYS},
+        {"c1": gains.c1, "c2": gains.c2, "gamma_u": gains.gamma_u, "margins": gains.margins, "details": gains.details},
+    )
     return gains
 
 
@@ -155,19 +198,37 @@ def initial_states(sc: Scenario, rng: np.random.Generator) -> np.ndarray:
     return x0
 
 
-def make_planner(sc: Scenario, rng: np.random.Generator, dt: float | None = None, gains: Gains | None = None,
-                 switching: str | None = None) -> Planner:
+def make_planner(
+    sc: Scenario,
+    rng: np.random.Generator,
+    dt: float | None = None,
+    gains: Gains | None = None,
+    switching: str | None = None,
+) -> Planner:
     """The scenario's planner; ``switching`` replaces ``[gains] switching`` (e.g. "explicit")."""
     sw = sc.gains.switching if switching is None else switching
     comm = sc.disturbance.comm
     dt = sc.rates.planner_dt if dt is None else dt
-    cfg = PlannerConfig(law=sc.law, dt=dt, switching=sw,
-                        boundary_layer=sc.gains.boundary_layer if sw == "boundary" else 0.0,
-                        noise_sigma=sc.noise, packet_loss=comm.packet_loss,
-                        comm_delay=int(round(comm.delay / dt)))
+    cfg = PlannerConfig(
+        law=sc.law,
+        dt=dt,
+        switching=sw,
+        boundary_layer=sc.gains.boundary_layer if sw == "boundary" else 0.0,
+        noise_sigma=sc.noise,
+        packet_loss=comm.packet_loss,
+        comm_delay=int(round(comm.delay / dt)),
+    )
     gains = make_gains(sc) if gains is None else gains
-    return Planner(sc.formation, sc.agent, gains, sc.schedule, initial_states(sc, rng), cfg, rng=rng,
-                   comm_rng=stream(sc.seed, "comm"))
+    return Planner(
+        sc.formation,
+        sc.agent,
+        gains,
+        sc.schedule,
+        initial_states(sc, rng),
+        cfg,
+        rng=rng,
+        comm_rng=stream(sc.seed, "comm"),
+    )
 
 
 def start_positions(sc: Scenario) -> np.ndarray:
@@ -186,6 +247,7 @@ def make_sim(sc: Scenario, visual: bool = True, gains: Gains | None = None) -> S
     from .world.drone import load_drone  # the world loads MuJoCo: only when flying
     from .world.loop import SwarmSim
     from .world.scene import build_scene
+
     drone = load_drone(sc.drone)
     planner = make_planner(sc, np.random.default_rng(sc.seed), gains=gains)
     start = start_positions(sc)

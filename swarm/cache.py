@@ -35,6 +35,7 @@ def cache_dir() -> Path:
     if env:
         return Path(env)
     from platformdirs import user_cache_dir  # only when caching: a few ms
+
     return Path(user_cache_dir("swarm"))
 
 

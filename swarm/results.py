@@ -34,7 +34,7 @@ class FlightResult:
     scenario: Scenario
     metrics: FlightMetrics
     log: dict = field(repr=False)
-    notes: tuple[str, ...] = ()        # where the world differs from the drone file (e.g. its timestep)
+    notes: tuple[str, ...] = ()  # where the world differs from the drone file (e.g. its timestep)
 
     @property
     def success(self) -> bool:
@@ -87,8 +87,9 @@ class FlightResult:
         """Write ``metrics.json``, ``log.npz`` and the scenario as flown (``scenario.toml``)."""
         out = output_dir(rules.path_arg(directory, "directory"))
         log = dict(self.log)
-        log["contacts"] = np.array([[c.t, c.drone, -1 if c.other_drone is None else c.other_drone]
-                                    for c in self.contacts], dtype=float).reshape(-1, 3)
+        log["contacts"] = np.array(
+            [[c.t, c.drone, -1 if c.other_drone is None else c.other_drone] for c in self.contacts], dtype=float
+        ).reshape(-1, 3)
         write_npz(out / "log.npz", **log)
         save_scenario(self.scenario, out / "scenario.toml")
         write_json(out / "metrics.json", self.metrics.as_json())
@@ -102,6 +103,7 @@ class FlightResult:
         """Write this flight's interactive 3-D replay as one HTML file that opens offline; its path."""
         out = rules.path_arg(path, "path")
         from .media.view import write_result_replay
+
         return write_result_replay(self, out)
 
 
@@ -177,8 +179,16 @@ class PlanResult:
         """Write ``metrics.json``, ``trajectory.npz`` and ``scenario.toml``."""
         out = output_dir(rules.path_arg(directory, "directory"))
         fm = self.scenario.formation
-        write_npz(out / "trajectory.npz", t=self.t, states=self.states, inputs=self.inputs, switching=self.switching,
-                  reference=self.reference, leaders=np.array(fm.leaders), followers=np.array(fm.followers))
+        write_npz(
+            out / "trajectory.npz",
+            t=self.t,
+            states=self.states,
+            inputs=self.inputs,
+            switching=self.switching,
+            reference=self.reference,
+            leaders=np.array(fm.leaders),
+            followers=np.array(fm.followers),
+        )
         save_scenario(self.scenario, out / "scenario.toml")
         write_json(out / "metrics.json", self.metrics.as_json())
         return out

@@ -21,8 +21,24 @@ import numpy as np
 
 from .errors import UsageError
 
-__all__ = ["Rule", "SEED", "NOISE", "ORDER", "TIMEOUT", "COUNT", "PORT", "WORKERS", "SEED_COUNT", "MAX_SEEDS",
-           "MAX_RUNS", "flag", "path_arg", "overrides", "seed_list", "scheduler_address"]
+__all__ = [
+    "Rule",
+    "SEED",
+    "NOISE",
+    "ORDER",
+    "TIMEOUT",
+    "COUNT",
+    "PORT",
+    "WORKERS",
+    "SEED_COUNT",
+    "MAX_SEEDS",
+    "MAX_RUNS",
+    "flag",
+    "path_arg",
+    "overrides",
+    "seed_list",
+    "scheduler_address",
+]
 
 
 @dataclass(frozen=True)
@@ -62,7 +78,7 @@ def _finite(v) -> bool:
     return math.isfinite(v)
 
 
-SEED = Rule("seed", int, "a whole number >= 0 (below 2**63)", lambda v: 0 <= v < 2 ** 63)
+SEED = Rule("seed", int, "a whole number >= 0 (below 2**63)", lambda v: 0 <= v < 2**63)
 NOISE = Rule("noise", float, "a number in [0, 10000] (m)", lambda v: _finite(v) and 0 <= v <= 1e4)
 ORDER = Rule("order", int, "a whole number between 1 and 8", lambda v: 1 <= v <= 8)
 TIMEOUT = Rule("timeout", float, "a finite number > 0 (s)", lambda v: _finite(v) and v > 0)
@@ -71,8 +87,8 @@ PORT = Rule("port", int, "a whole number between 1 and 65535", lambda v: 0 < v <
 
 
 WORKERS = Rule("workers", int, "a whole number between 1 and 256", lambda v: 1 <= v <= 256)
-MAX_SEEDS = 10_000      # seeds per grid cell
-MAX_RUNS = 100_000      # runs in one sweep (cells x seeds)
+MAX_SEEDS = 10_000  # seeds per grid cell
+MAX_RUNS = 100_000  # runs in one sweep (cells x seeds)
 SEED_COUNT = Rule("seeds", int, f"a whole number between 1 and {MAX_SEEDS}", lambda v: 1 <= v <= MAX_SEEDS)
 _SCHEMES = ("tcp", "tls")
 
@@ -100,11 +116,12 @@ def overrides(value: object, what: str = "overrides") -> dict:
         return {}
     if not isinstance(value, Mapping):
         hint = " (dict(pairs) makes one from a list of pairs)" if isinstance(value, (list, tuple)) else ""
-        raise TypeError(f"{what}: must be a mapping of scenario keys to values, e.g. {{\"noise\": 0.01}}, "
-                        f"got {_show(value)}{hint}")
+        raise TypeError(
+            f'{what}: must be a mapping of scenario keys to values, e.g. {{"noise": 0.01}}, got {_show(value)}{hint}'
+        )
     for key in value:
         if not isinstance(key, str):
-            raise TypeError(f"{what}: keys must be scenario keys as text, e.g. \"noise\", got {_show(key)}")
+            raise TypeError(f'{what}: keys must be scenario keys as text, e.g. "noise", got {_show(key)}')
     return dict(value)
 
 
@@ -138,8 +155,9 @@ def scheduler_address(text: object) -> tuple[str, str, int]:
     host, colon, port = rest.rpartition(":")
     host = host.strip("[]")
     if not sep or scheme not in _SCHEMES or not colon or not host or any(c.isspace() or c in "/?#@" for c in host):
-        raise UsageError(f"--scheduler {text!r}: not a scheduler address; give tcp://HOST:PORT, "
-                         "e.g. tcp://127.0.0.1:8786")
+        raise UsageError(
+            f"--scheduler {text!r}: not a scheduler address; give tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786"
+        )
     if not port.isdigit():
         raise UsageError(f"--scheduler {text!r}: the port {port!r} is not a whole number")
     return scheme, host, PORT(int(port), f"--scheduler {text!r}: the port")

@@ -44,5 +44,3 @@ def canonical(value: object) -> object:
 
 def _number(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-

@@ -41,6 +41,7 @@ def sweep_figure(keys, cells: list[dict], path: str | os.PathLike, title: str = 
     keys are pooled. Values that are not plain numbers (vectors, words) are placed in their order
     and labelled."""
     import matplotlib  # here, not at the top: importing it costs about 0.5 s
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -75,13 +75,16 @@ def _scenario(tables: dict, path: str) -> Scenario:
 
     def make():
         from .api import design
+
         sc = _sc.from_tables(copy.deepcopy(tables), Path(path))
         return design(sc) if sc.design is not None else sc
+
     return _kept("scenario", _digest([path, tables]), make)
 
 
 def _gains(sc: Scenario, tables: dict):
     from . import build
+
     key = [tables.get(k) for k in _GAIN_TABLES]
     if sc.initial_error > 0 and sc.gains.c2 is None:  # c2 = "auto" measures the seed's initial errors
         key.append(sc.seed)
@@ -97,14 +100,15 @@ def _sim(sc: Scenario, tables: dict) -> SwarmSim:
     from .world.drone import load_drone
     from .world.loop import SwarmSim
     from .world.scene import build_scene
+
     drone_file = Path(sc.drone)
     drone = _kept("drone", _digest([str(drone_file), drone_file.stat().st_mtime_ns]), lambda: load_drone(sc.drone))
     planner = build.make_planner(sc, np.random.default_rng(sc.seed), gains=_gains(sc, tables))
     start = build.start_positions(sc)
-    key = _digest([repr(sc.corridor), str(drone.path), drone_file.stat().st_mtime_ns, start.tolist(),
-                   sc.rates.physics_dt])
-    scene = _kept("scene", key, lambda: build_scene(sc.corridor, drone.path, start, sc.rates.physics_dt,
-                                                    visual=False))
+    key = _digest(
+        [repr(sc.corridor), str(drone.path), drone_file.stat().st_mtime_ns, start.tolist(), sc.rates.physics_dt]
+    )
+    scene = _kept("scene", key, lambda: build_scene(sc.corridor, drone.path, start, sc.rates.physics_dt, visual=False))
     scene = replace(scene, model=copy.copy(scene.model))  # the run's own model: its options may change
     return SwarmSim(sc, drone, planner, scene, start, stream(sc.seed, "wind"))
 
@@ -116,6 +120,7 @@ def fly_row(tables: dict, path: str, seed: int, timeout: float | None) -> dict:
     t0 = time.perf_counter()
     try:
         from .api import flight_of
+
         sc = replace(_scenario(tables, path), seed=seed)
         result = flight_of(sc, _sim(sc, tables), timeout=timeout)
         row = flatten(result.metrics)

@@ -49,11 +49,21 @@ from .scenario.overrides import plain
 from .sweep_cells import _number, canonical, wilson_interval
 from .sweep_worker import flatten, fly_row
 
-__all__ = ["sweep", "SweepResult", "wilson_interval", "parse_vary", "grid_cells", "summarize", "sweep_figure",
-           "flatten", "fly_row", "canonical"]
+__all__ = [
+    "sweep",
+    "SweepResult",
+    "wilson_interval",
+    "parse_vary",
+    "grid_cells",
+    "summarize",
+    "sweep_figure",
+    "flatten",
+    "fly_row",
+    "canonical",
+]
 
-TIMEOUT = 600.0       # s, default wall-time limit of one run
-RETRIES = 2           # a run whose worker died is tried this many more times
+TIMEOUT = 600.0  # s, default wall-time limit of one run
+RETRIES = 2  # a run whose worker died is tried this many more times
 _TIMING = ("wall_time_s", "real_time_factor", "run_wall_s")  # differ between identical runs
 _OUTPUTS = ("results.csv", "summary.json", "success.png")
 
@@ -116,8 +126,9 @@ def _values(key: str, vals: object) -> list:
     if isinstance(vals, np.ndarray):
         vals = vals.tolist() if vals.ndim else None
     if isinstance(vals, (str, bytes, Mapping)) or not isinstance(vals, (list, tuple, range)):
-        raise TypeError(f"vary[{key!r}]: must be a list of values, e.g. [0.0, 0.01], got {type(vals).__name__} "
-                        f"{repr(vals)[:40]}")
+        raise TypeError(
+            f"vary[{key!r}]: must be a list of values, e.g. [0.0, 0.01], got {type(vals).__name__} {repr(vals)[:40]}"
+        )
     out = [plain(v) for v in vals]
     if not out:
         raise UsageError(f"vary {key}: give at least one value")
@@ -126,13 +137,17 @@ def _values(key: str, vals: object) -> list:
         c = canonical(v)
         if c in seen:
             same = f"{seen[c]!r} and {v!r}" if repr(seen[c]) != repr(v) else f"{v!r}"
-            raise UsageError(f"vary {key}: the value {v!r} is given twice ({same}); a grid is a set of distinct "
-                             "cells: give each value once")
+            raise UsageError(
+                f"vary {key}: the value {v!r} is given twice ({same}); a grid is a set of distinct "
+                "cells: give each value once"
+            )
         seen[c] = v
     return out
 
 
-def grid_cells(vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]] | None) -> tuple[tuple[str, ...], list[dict]]:
+def grid_cells(
+    vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]] | None,
+) -> tuple[tuple[str, ...], list[dict]]:
     """The varied keys and the cartesian product of their values, the last key varying fastest.
 
     ``vary`` maps scenario keys to lists of values (or is a list of (key, values) pairs); numpy
@@ -146,16 +161,20 @@ def grid_cells(vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]] | N
     elif isinstance(vary, (list, tuple)) and all(isinstance(p, (list, tuple)) and len(p) == 2 for p in vary):
         items = [(k, v) for k, v in vary]
     else:
-        raise TypeError("vary: must be a mapping of scenario keys to lists of values, e.g. "
-                        f"{{\"noise\": [0.0, 0.01]}}, got {type(vary).__name__} {repr(vary)[:40]}")
+        raise TypeError(
+            "vary: must be a mapping of scenario keys to lists of values, e.g. "
+            f'{{"noise": [0.0, 0.01]}}, got {type(vary).__name__} {repr(vary)[:40]}'
+        )
     if not items:
-        raise UsageError("vary: give at least one scenario key and its values, e.g. {\"noise\": [0.0, 0.01]}")
+        raise UsageError('vary: give at least one scenario key and its values, e.g. {"noise": [0.0, 0.01]}')
     for k, _ in items:
         if not isinstance(k, str):
-            raise TypeError(f"vary: keys must be scenario keys as text, e.g. \"noise\", got {type(k).__name__} {k!r}")
+            raise TypeError(f'vary: keys must be scenario keys as text, e.g. "noise", got {type(k).__name__} {k!r}')
         if k.strip() == "seed":
-            raise UsageError("vary seed: the seeds are not a grid key; give them as the sweep's seeds "
-                             "(--seeds N, or seeds=[...] in swarm.sweep)")
+            raise UsageError(
+                "vary seed: the seeds are not a grid key; give them as the sweep's seeds "
+                "(--seeds N, or seeds=[...] in swarm.sweep)"
+            )
     keys = tuple(k for k, _ in items)
     if len(set(keys)) != len(keys):
         raise UsageError(f"a key is varied twice: {', '.join(keys)}")
@@ -164,9 +183,16 @@ def grid_cells(vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]] | N
 
 
 def _run_key(path: str, base: Mapping, cell: Mapping, seed: int) -> str:
-    blob = json.dumps({"scenario": path, "set": sorted((k, canonical(v)) for k, v in base.items()),
-                       "cell": sorted((k, canonical(v)) for k, v in cell.items()), "seed": seed},
-                      sort_keys=True, default=str)
+    blob = json.dumps(
+        {
+            "scenario": path,
+            "set": sorted((k, canonical(v)) for k, v in base.items()),
+            "cell": sorted((k, canonical(v)) for k, v in cell.items()),
+            "seed": seed,
+        },
+        sort_keys=True,
+        default=str,
+    )
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
 
@@ -181,6 +207,7 @@ def _validate(sc, cells: list[dict]) -> list[dict]:
     """Every cell's overrides pass the scenario's validation and the pre-flight checks, before any
     run; a ``design = "auto"`` cell is designed. The tables each cell's runs fly."""
     from .api import check_flight, design  # loads MuJoCo for the drone model
+
     out = []
     for cell in cells:
         one = _scenario.from_tables(_tables(sc, cell), sc.path)
@@ -199,8 +226,12 @@ def _validate(sc, cells: list[dict]) -> list[dict]:
 def _is_row(row: object) -> bool:
     """A run's row as :func:`fly_row` writes it: ``error`` text and ``run_wall_s``; a run without
     an error also has its ``success``."""
-    return (isinstance(row, dict) and isinstance(row.get("error"), str) and "run_wall_s" in row
-            and (row["error"] != "" or isinstance(row.get("success"), bool)))
+    return (
+        isinstance(row, dict)
+        and isinstance(row.get("error"), str)
+        and "run_wall_s" in row
+        and (row["error"] != "" or isinstance(row.get("success"), bool))
+    )
 
 
 def _read_row(path: Path, key: str) -> dict | None:
@@ -224,9 +255,12 @@ def _check_out(out: object) -> Path:
         raise UsageError(f"{runs}: is a file, where the sweep keeps its runs; give another --out or move it")
     for name in _OUTPUTS:
         if (folder / name).is_dir():
-            raise UsageError(f"{folder / name}: is a folder, where the sweep writes its {name}; give another --out "
-                             "or move it")
+            raise UsageError(
+                f"{folder / name}: is a folder, where the sweep writes its {name}; give another --out or move it"
+            )
     return folder
+
+
 class _Progress:
     """Runs done of total with the ETA on stderr: a bar on a terminal, else a line every 10 %."""
 
@@ -249,8 +283,9 @@ class _Progress:
                 sys.stderr.write("\n")
         elif int(10 * frac) > self.shown or self.done == self.total:
             self.shown = int(10 * frac)
-            sys.stderr.write(f"{self.label}: {self.done}/{self.total} runs ({100 * frac:.0f} %), "
-                             f"{el:.0f} s, eta {_clock(eta)}\n")
+            sys.stderr.write(
+                f"{self.label}: {self.done}/{self.total} runs ({100 * frac:.0f} %), {el:.0f} s, eta {_clock(eta)}\n"
+            )
         sys.stderr.flush()
 
 
@@ -259,10 +294,18 @@ def _clock(s: float) -> str:
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
 
-def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]] | None = None,
-          seeds: int | Sequence[int] = 1, out: str | os.PathLike = "runs/sweep", workers: int | None = None,
-          scheduler: str | None = None, overrides: Mapping[str, object] | None = None,
-          timeout: float | None = TIMEOUT, progress: bool = True, figure: bool = True) -> SweepResult:
+def sweep(
+    scenario: str | os.PathLike,
+    vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]] | None = None,
+    seeds: int | Sequence[int] = 1,
+    out: str | os.PathLike = "runs/sweep",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    overrides: Mapping[str, object] | None = None,
+    timeout: float | None = TIMEOUT,
+    progress: bool = True,
+    figure: bool = True,
+) -> SweepResult:
     """Fly the grid of ``vary`` (key -> values; the cartesian product) times ``seeds`` on Dask.
 
     Args:
@@ -290,8 +333,10 @@ def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[t
     keys, cells = grid_cells(vary)
     seed_list = rules.seed_list(seeds)
     if len(cells) * len(seed_list) > rules.MAX_RUNS:
-        raise UsageError(f"{len(cells)} cells x {len(seed_list)} seeds = {len(cells) * len(seed_list)} runs: "
-                         f"a sweep flies at most {rules.MAX_RUNS}")
+        raise UsageError(
+            f"{len(cells)} cells x {len(seed_list)} seeds = {len(cells) * len(seed_list)} runs: "
+            f"a sweep flies at most {rules.MAX_RUNS}"
+        )
     if scheduler is not None and workers is not None:
         raise UsageError("workers: sets the size of the local cluster; with scheduler the scheduler's workers fly")
     workers = None if workers is None else rules.WORKERS(workers)
@@ -303,8 +348,11 @@ def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[t
         raise TypeError("scenario: give a built-in name or a .toml path (a loaded Scenario's changes go in overrides=)")
     sc = _scenario.load(rules.path_arg(scenario, "scenario"), base)
     flown = _validate(sc, cells)
-    runs = [(ci, cell, seed, _run_key(str(sc.path), base, cell, seed)) for ci, cell in enumerate(cells)
-            for seed in seed_list]
+    runs = [
+        (ci, cell, seed, _run_key(str(sc.path), base, cell, seed))
+        for ci, cell in enumerate(cells)
+        for seed in seed_list
+    ]
     if len({key for *_, key in runs}) != len(runs):
         raise RuntimeError("two runs of the grid have one key: a bug of swarm.sweeps")
     found = {}
@@ -323,11 +371,30 @@ def sweep(scenario: str | os.PathLike, vary: Mapping[str, Sequence] | Sequence[t
     csv_path = _write_csv(folder / "results.csv", keys, rows)
     cells_out = summarize(keys, cells, rows)
     summary = folder / "summary.json"
-    write_json(summary, {"scenario": sc.name, "path": str(sc.path), "keys": list(keys), "seeds": seed_list,
-                         "overrides": base, "runs": len(rows), "cells": cells_out})
+    write_json(
+        summary,
+        {
+            "scenario": sc.name,
+            "path": str(sc.path),
+            "keys": list(keys),
+            "seeds": seed_list,
+            "overrides": base,
+            "runs": len(rows),
+            "cells": cells_out,
+        },
+    )
     fig = sweep_figure(keys, cells_out, folder / "success.png", title=f"{sc.name}: success rate") if figure else None
-    return SweepResult(out=folder, keys=keys, rows=rows, cells=cells_out, csv=csv_path, summary=summary, figure=fig,
-                       ran=len(todo), skipped=len(found))
+    return SweepResult(
+        out=folder,
+        keys=keys,
+        rows=rows,
+        cells=cells_out,
+        csv=csv_path,
+        summary=summary,
+        figure=fig,
+        ran=len(todo),
+        skipped=len(found),
+    )
 
 
 def _reachable(scheduler: object) -> str:
@@ -336,25 +403,40 @@ def _reachable(scheduler: object) -> str:
     try:
         socket.create_connection((host, port), timeout=5).close()
     except OSError as exc:
-        raise UsageError(f"--scheduler {scheduler}: nothing answers at {host}:{port} "
-                         f"({exc.strerror or type(exc).__name__})") from None
+        raise UsageError(
+            f"--scheduler {scheduler}: nothing answers at {host}:{port} ({exc.strerror or type(exc).__name__})"
+        ) from None
     return str(scheduler).strip()
 
 
-def _fly_all(sc, flown: list[dict], todo: list, folder: Path, workers: int | None, scheduler: str | None,
-             timeout: float | None, bar: _Progress) -> dict:
+def _fly_all(
+    sc,
+    flown: list[dict],
+    todo: list,
+    folder: Path,
+    workers: int | None,
+    scheduler: str | None,
+    timeout: float | None,
+    bar: _Progress,
+) -> dict:
     """Submit the runs and write each row as it arrives; a run that dies with its workers
     ``RETRIES + 1`` times, or that never answers, becomes an error row. The rows by run key."""
     import logging
 
     from distributed import Client, LocalCluster, as_completed
+
     cluster = None
     try:
         if scheduler:
             client = Client(scheduler, timeout="10s")
         else:
-            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, processes=True, threads_per_worker=1,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+            cluster = LocalCluster(
+                n_workers=workers or os.cpu_count() or 1,
+                processes=True,
+                threads_per_worker=1,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
             client = Client(cluster)
     except (OSError, TimeoutError, ValueError) as exc:
         if cluster is not None:
@@ -366,8 +448,9 @@ def _fly_all(sc, flown: list[dict], todo: list, folder: Path, workers: int | Non
         (folder / "runs").mkdir(parents=True, exist_ok=True)
         futures = {}
         for ci, _, seed, key in todo:
-            fut = client.submit(fly_row, flown[ci], str(sc.path), seed, timeout, key=f"swarm-run-{key}",
-                                retries=RETRIES, pure=False)
+            fut = client.submit(
+                fly_row, flown[ci], str(sc.path), seed, timeout, key=f"swarm-run-{key}", retries=RETRIES, pure=False
+            )
             futures[fut] = key
         for fut in as_completed(futures):
             key = futures[fut]
@@ -388,8 +471,12 @@ def _fly_all(sc, flown: list[dict], todo: list, folder: Path, workers: int | Non
 def _row(keys, cell: Mapping, seed: int, key: str, row: Mapping) -> dict:
     """A run's row: the varied values, its seed and key (these win over a metric of the same name),
     then what the run gave."""
-    return {**{k: cell[k] for k in keys}, "seed": seed, "key": key,
-            **{k: v for k, v in row.items() if k not in keys and k not in ("seed", "key")}}
+    return {
+        **{k: cell[k] for k in keys},
+        "seed": seed,
+        "key": key,
+        **{k: v for k, v in row.items() if k not in keys and k not in ("seed", "key")},
+    }
 
 
 def _write_csv(path: Path, keys, rows: list[dict]) -> Path:
@@ -431,15 +518,23 @@ def summarize(keys, cells: list[dict], rows: list[dict]) -> list[dict]:
         clear = [r["min_wall_clearance_m"] for r in mine if _number(r.get("min_wall_clearance_m"))]
         err = [r["max_tracking_error_m"] for r in mine if _number(r.get("max_tracking_error_m"))]
         lo, hi = wilson_interval(ok, len(mine))
-        out.append({"values": {k: cell[k] for k in keys}, "runs": len(mine),
-                    "errors": sum(1 for r in mine if r.get("error")), "successes": ok,
-                    "success_rate": ok / len(mine) if mine else None, "wilson_95": [lo, hi],
-                    "worst_clearance_m": min(clear) if clear else None,
-                    "worst_tracking_error_m": max(err) if err else None})
+        out.append(
+            {
+                "values": {k: cell[k] for k in keys},
+                "runs": len(mine),
+                "errors": sum(1 for r in mine if r.get("error")),
+                "successes": ok,
+                "success_rate": ok / len(mine) if mine else None,
+                "wilson_95": [lo, hi],
+                "worst_clearance_m": min(clear) if clear else None,
+                "worst_tracking_error_m": max(err) if err else None,
+            }
+        )
     return out
 
 
 def sweep_figure(keys, cells: list[dict], path: str | os.PathLike, title: str = "success rate") -> Path:
     """Success rate over the grid as a PNG at ``path`` (:func:`swarm.sweep_plot.sweep_figure`)."""
     from .sweep_plot import sweep_figure as draw  # matplotlib: only when drawing
+
     return draw(keys, cells, path, title)

@@ -1,4 +1,4 @@
-"""The linter and the type checker, as pyproject.toml configures them, find nothing in the package.
+"""The linter, the formatter and the type checker, as pyproject.toml configures them, find nothing in the package.
 
 Both run from the repository root, the way a developer runs ``ruff check swarm`` and ``mypy``;
 a failure shows their report. mypy takes about 15 s on a cold cache, well under a second warm.
@@ -26,3 +26,8 @@ def test_mypy_finds_no_type_error_in_the_package():
     done = _run("mypy")
     assert done.returncode == 0, done.stdout + done.stderr
     assert "Success: no issues found" in done.stdout
+
+
+def test_the_package_is_formatted_as_ruff_format_writes_it():
+    done = _run("ruff", "format", "--check", "swarm")
+    assert done.returncode == 0, done.stdout + done.stderr

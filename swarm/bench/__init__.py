@@ -15,8 +15,12 @@ __all__ = ["cli_bench", "BENCHMARKS", "machine"]
 
 # benchmark -> (module, function)
 BENCHMARKS = {
-    "planner": ("planner", "bench_planner"), "physics": ("physics", "bench_physics"), "run": ("run", "bench_run"),
-    "render": ("render", "bench_render"), "design": ("design", "bench_design"), "sweep": ("sweep", "bench_sweep"),
+    "planner": ("planner", "bench_planner"),
+    "physics": ("physics", "bench_physics"),
+    "run": ("run", "bench_run"),
+    "render": ("render", "bench_render"),
+    "design": ("design", "bench_design"),
+    "sweep": ("sweep", "bench_sweep"),
     "startup": ("startup", "bench_startup"),
 }
 
@@ -30,8 +34,11 @@ def cli_bench(args) -> int:
     """``swarm bench WHAT``: run the benchmark ``args.what``; 0, or 2 for one not registered here."""
     if args.what not in BENCHMARKS:
         import sys
-        print(f"swarm bench: error: {args.what}: no such benchmark here; choose one of {', '.join(BENCHMARKS)}",
-              file=sys.stderr)
+
+        print(
+            f"swarm bench: error: {args.what}: no such benchmark here; choose one of {', '.join(BENCHMARKS)}",
+            file=sys.stderr,
+        )
         return 2
     module, function = BENCHMARKS[args.what]
     print(f"machine: {machine()}")

@@ -14,6 +14,7 @@ def bench_design() -> None:
     timing, the tables validated and pre-flight checked), median of 5 after a warm-up that imports
     cvxpy."""
     from ..api import design  # loads MuJoCo (the drone model) and, when designing, cvxpy
+
     for name in ("paper_design", "swarm70_design"):
         sc = scenario.load(name)
         t0 = time.perf_counter()
@@ -26,6 +27,8 @@ def bench_design() -> None:
             runs.append(time.perf_counter() - t0)
         runs.sort()
         walls = len(sc.corridor.walls) if sc.corridor is not None else 0
-        print(f"design {name} ({sc.formation.n} agents, {walls} walls, {len(done.schedule.keyframes)} "
-              f"keyframes): {runs[2]:.2f} s, median of 5 ({runs[0]:.2f}-{runs[-1]:.2f}); first call in the process "
-              f"{first:.2f} s (cvxpy's import included)")
+        print(
+            f"design {name} ({sc.formation.n} agents, {walls} walls, {len(done.schedule.keyframes)} "
+            f"keyframes): {runs[2]:.2f} s, median of 5 ({runs[0]:.2f}-{runs[-1]:.2f}); first call in the process "
+            f"{first:.2f} s (cvxpy's import included)"
+        )

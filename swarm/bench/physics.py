@@ -19,6 +19,7 @@ def bench_physics() -> None:
     from ..world.scene import build_scene
     from ..world.state import DroneState
     from ..world.tracker import Reference, Tracker
+
     dm = load_drone(scenario.ASSETS / "quadrotor.xml")
     base = None
     for n in (7, 70, 700):
@@ -39,5 +40,7 @@ def bench_physics() -> None:
                 mujoco.mj_step(scene.model, d)
             per = (time.perf_counter() - t0) / steps
         base = base or per / n
-        print(f"physics+tracker N={n:4d}: {per * 1e3:.3f} ms/step, {per / n * 1e6:.2f} us per drone-step "
-              f"({per / n / base:.2f}x of N=7), {0.002 / per:.1f}x real time at 2 ms")
+        print(
+            f"physics+tracker N={n:4d}: {per * 1e3:.3f} ms/step, {per / n * 1e6:.2f} us per drone-step "
+            f"({per / n / base:.2f}x of N=7), {0.002 / per:.1f}x real time at 2 ms"
+        )

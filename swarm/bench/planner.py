@@ -37,5 +37,7 @@ def bench_planner() -> None:
         t0 = time.perf_counter()
         p.simulate(2.0, log_every=1000)
         wall = time.perf_counter() - t0
-        print(f"planner lattice ({n} agents, m=4, law follower, 2 s at 1 ms): {wall:.2f} s wall, "
-              f"{2 / wall:.2f}x real time, {wall / 2000 / n * 1e6:.2f} us per agent-step")
+        print(
+            f"planner lattice ({n} agents, m=4, law follower, 2 s at 1 ms): {wall:.2f} s wall, "
+            f"{2 / wall:.2f}x real time, {wall / 2000 / n * 1e6:.2f} us per agent-step"
+        )

@@ -12,25 +12,50 @@ __all__ = ["bench_render"]
 
 def bench_render() -> None:
     from ..media.gl import select_gl
+
     gl = select_gl("auto")
     from ..media.render import render_scenario, visibility_lines  # after select_gl: it loads the world
+
     sc = scenario.load("paper")
     for w, h, quality in ((640, 360, "fast"), (1280, 720, "fast"), (640, 360, "high")):
         runs = []
         for _ in range(3):  # this VM is noisy: the median of three clips
             with tempfile.TemporaryDirectory() as d:
-                runs.append(render_scenario(sc, Path(d) / "b.mp4", make_sim=build.make_sim, width=w, height=h, fps=30,
-                                            quality=quality, duration=10.0, progress=False))
+                runs.append(
+                    render_scenario(
+                        sc,
+                        Path(d) / "b.mp4",
+                        make_sim=build.make_sim,
+                        width=w,
+                        height=h,
+                        fps=30,
+                        quality=quality,
+                        duration=10.0,
+                        progress=False,
+                    )
+                )
         steady = sorted(r["fps_steady"] for r in runs)
         mid = sorted(runs, key=lambda r: r["fps_steady"])[1]
-        print(f"render {quality} {w}x{h} ({gl}), 10 s clip: {steady[1]:.1f} frames/s steady, median of 3 "
-              f"({steady[0]:.1f}-{steady[2]:.1f}; {mid['fps_rendered']:.1f} with the {mid['startup_s']:.1f} s worker "
-              f"start-up; physics, encoding and visibility measure included)")
+        print(
+            f"render {quality} {w}x{h} ({gl}), 10 s clip: {steady[1]:.1f} frames/s steady, median of 3 "
+            f"({steady[0]:.1f}-{steady[2]:.1f}; {mid['fps_rendered']:.1f} with the {mid['startup_s']:.1f} s worker "
+            f"start-up; physics, encoding and visibility measure included)"
+        )
     for camera in ("chase", "opening"):  # the whole demo: its time, and what each view showed
         with tempfile.TemporaryDirectory() as d:
-            res = render_scenario(sc, Path(d) / "demo.mp4", make_sim=build.make_sim, camera=camera, width=1280,
-                                  height=720, fps=30, progress=False)
-        print(f"render whole paper demo, {camera}, 1280x720 30 fps ({res['frames']} frames): "
-              f"{res['wall_time_s']:.1f} s wall")
+            res = render_scenario(
+                sc,
+                Path(d) / "demo.mp4",
+                make_sim=build.make_sim,
+                camera=camera,
+                width=1280,
+                height=720,
+                fps=30,
+                progress=False,
+            )
+        print(
+            f"render whole paper demo, {camera}, 1280x720 30 fps ({res['frames']} frames): "
+            f"{res['wall_time_s']:.1f} s wall"
+        )
         for line in visibility_lines(res["visibility"], res["measure_every"]):
             print(f"  {line}")

@@ -16,6 +16,7 @@ def bench_run(reps: int = 3) -> None:
     import mujoco
 
     from ..world.loop import simulate
+
     for name in ("paper", "swarm70"):
         sc = scenario.load(name)
         simulate(build.make_sim(replace(sc, duration=0.1), visual=False))  # warm-up: loads the compiled kernels
@@ -31,6 +32,8 @@ def bench_run(reps: int = 3) -> None:
         alone = sc.duration / (time.perf_counter() - t0)
         m, v = res.metrics, sorted(rtf)
         mid = v[len(v) // 2]
-        print(f"run {name} in physics ({m['n_drones']} drones, no rendering): {sc.duration / mid:.2f} s "
-              f"wall for {sc.duration:.0f} s, {mid:.1f}x real time (median of {reps}, {v[0]:.1f}-{v[-1]:.1f}), "
-              f"success {m['success']}; mj_step alone on the same world {alone:.1f}x")
+        print(
+            f"run {name} in physics ({m['n_drones']} drones, no rendering): {sc.duration / mid:.2f} s "
+            f"wall for {sc.duration:.0f} s, {mid:.1f}x real time (median of {reps}, {v[0]:.1f}-{v[-1]:.1f}), "
+            f"success {m['success']}; mj_step alone on the same world {alone:.1f}x"
+        )

@@ -40,10 +40,11 @@ def physics_step(n: int) -> tuple[float, str]:
     from ..world.scene import build_scene
     from ..world.state import DroneState
     from ..world.tracker import Reference, Tracker
+
     dm = load_drone(scenario.ASSETS / "quadrotor.xml")
     side = int(np.ceil(np.cbrt(n)))
     idx = np.arange(n)
-    pos = np.column_stack([2.0 * (idx % side), 2.0 * (idx // side % side), 3.0 + 2.0 * (idx // side ** 2)])
+    pos = np.column_stack([2.0 * (idx % side), 2.0 * (idx // side % side), 3.0 + 2.0 * (idx // side**2)])
     scene = build_scene(None, dm.path, pos, PHYSICS_DT, visual=False)
     scene.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)  # as the loop does
     d = mujoco.MjData(scene.model)
@@ -62,6 +63,7 @@ def physics_step(n: int) -> tuple[float, str]:
             if k % LOG_EVERY == 0:
                 nearest_distance(d.qpos[st.qp[:, :3]])
         return (time.perf_counter() - t0) / steps
+
     return _median(run), scene.thrust_mode
 
 
@@ -72,6 +74,7 @@ def planner_step(n: int) -> float:
     from ..planning.lattice import lattice_formation
     from ..planning.maneuver import Keyframe, Schedule
     from ..planning.planner import Planner, PlannerConfig
+
     r, nb, leaders, w = lattice_formation(n)
     fm = follower_matrix(r, nb, leaders, weights=w)
     ag = Integrator.positions(4)
@@ -86,6 +89,7 @@ def planner_step(n: int) -> float:
         t0 = time.perf_counter()
         p.simulate(p.t + steps * PLANNER_DT, log_every=steps)
         return (time.perf_counter() - t0) / steps
+
     return _median(run)
 
 
@@ -100,19 +104,25 @@ def bench_scale() -> None:
     at70 = rows[[r[0] for r in rows].index(70)]
     base = {2: float(at70[2]) / 70, 3: float(at70[3]) / 70}
     print(f"scale (median of {REPEATS}; physics at {PHYSICS_DT * 1e3:g} ms, planner at {PLANNER_DT * 1e3:g} ms)")
-    print(f"{'N':>5}  {'thrusts':8}  {'physics us/drone-step':>21}  {'vs N=70':>7}  {'real time':>9}  "
-          f"{'planner us/agent-step':>21}  {'vs N=70':>7}  {'real time':>9}")
+    print(
+        f"{'N':>5}  {'thrusts':8}  {'physics us/drone-step':>21}  {'vs N=70':>7}  {'real time':>9}  "
+        f"{'planner us/agent-step':>21}  {'vs N=70':>7}  {'real time':>9}"
+    )
     for n, mode, phys, plan in rows:
-        print(f"{n:5d}  {mode:8}  {phys / n * 1e6:21.2f}  {phys / n / base[2]:7.2f}  {PHYSICS_DT / phys:8.1f}x  "
-              f"{plan / n * 1e6:21.2f}  {plan / n / base[3]:7.2f}  {PLANNER_DT / plan:8.1f}x")
+        print(
+            f"{n:5d}  {mode:8}  {phys / n * 1e6:21.2f}  {phys / n / base[2]:7.2f}  {PHYSICS_DT / phys:8.1f}x  "
+            f"{plan / n * 1e6:21.2f}  {plan / n / base[3]:7.2f}  {PLANNER_DT / plan:8.1f}x"
+        )
     _figure(rows)
     print(f"wrote {FIGURE}")
 
 
 def _figure(rows) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     n = np.array([r[0] for r in rows])
     fig, ax = plt.subplots(figsize=(5.0, 3.2), dpi=100)
     ax.plot(n, [r[2] / r[0] * 1e6 for r in rows], "o-", label=f"physics (MuJoCo + trackers, {PHYSICS_DT * 1e3:g} ms)")

@@ -55,6 +55,7 @@ def phase_times(name: str, out: str) -> dict:
 
         def on_end(self, ev):
             leave()
+
     event.register("numba:compile", _Compiles())
     load = caching.Cache.load_overload
 
@@ -64,6 +65,7 @@ def phase_times(name: str, out: str) -> dict:
             return load(self, sig, target_context)
         finally:
             leave()
+
     caching.Cache.load_overload = timed_load  # type: ignore[method-assign]  # the instrument, in this process only
     import numpy as np
 
@@ -74,6 +76,7 @@ def phase_times(name: str, out: str) -> dict:
     from ..world.drone import load_drone
     from ..world.loop import SwarmSim, simulate
     from ..world.scene import build_scene
+
     times: dict[str, float] = {}
     mark = [time.perf_counter(), 0.0]
 
@@ -81,6 +84,7 @@ def phase_times(name: str, out: str) -> dict:
         now, inside = time.perf_counter(), spent["compile"] - mark[1]
         times[phase] = now - mark[0] - inside
         mark[0], mark[1] = now, spent["compile"]
+
     times["import"] = time.perf_counter() - t0
     mark[0] = time.perf_counter()
     sc = scenario.load(name)
@@ -152,16 +156,26 @@ def bench_startup() -> None:
     with tempfile.TemporaryDirectory() as d:
         work = Path(d)
         env = _caches(work / "warm")
-        imp = [float(_process("import time; t = time.perf_counter(); import swarm; print(time.perf_counter() - t)",
-                              [], env)[2]) for _ in range(_WARM_REPS)]
+        imp = [
+            float(
+                _process("import time; t = time.perf_counter(); import swarm; print(time.perf_counter() - t)", [], env)[
+                    2
+                ]
+            )
+            for _ in range(_WARM_REPS)
+        ]
         whole_imp = [_process("import swarm", [], env)[0] for _ in range(_WARM_REPS)]
-        print(f"import swarm: {_median(imp) * 1e3:.0f} ms in the process, {_median(whole_imp):.2f} s the whole "
-              f"process (median of {_WARM_REPS})")
+        print(
+            f"import swarm: {_median(imp) * 1e3:.0f} ms in the process, {_median(whole_imp):.2f} s the whole "
+            f"process (median of {_WARM_REPS})"
+        )
         for name in ("paper", "swarm70"):
             for cold in (False, True):
                 reps = _COLD_REPS if cold else _WARM_REPS
                 med, walls, cpus = _measure(name, cold, reps, work)
                 label = "cold (empty numba and gains caches)" if cold else "warm"
-                print(f"swarm run {name}, {label}, median of {reps}: whole process {_median(walls):.2f} s wall "
-                      f"({min(walls):.2f}-{max(walls):.2f}), {_median(cpus):.2f} s CPU")
+                print(
+                    f"swarm run {name}, {label}, median of {reps}: whole process {_median(walls):.2f} s wall "
+                    f"({min(walls):.2f}-{max(walls):.2f}), {_median(cpus):.2f} s CPU"
+                )
                 print("  " + ", ".join(f"{k} {med[k]:.2f}" for k in PHASES) + f"; sum {sum(med.values()):.2f} s")

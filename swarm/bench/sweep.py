@@ -13,15 +13,19 @@ def bench_sweep(runs: int = 16) -> None:
     runs per minute of the whole call (the cluster's start and the workers' imports included) and in
     the steady state (the runs' own wall times, summed, over the workers)."""
     from ..sweeps import sweep
+
     rate = {}
     for workers in (1, 2):
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
-            res = sweep("paper", vary={"noise": [0.0]}, seeds=runs, out=d, workers=workers, progress=False,
-                        figure=False)
+            res = sweep(
+                "paper", vary={"noise": [0.0]}, seeds=runs, out=d, workers=workers, progress=False, figure=False
+            )
             wall = time.perf_counter() - t0
         busy = sum(r["run_wall_s"] for r in res.rows) / workers
         rate[workers] = runs / wall * 60
-        print(f"sweep paper, {runs} runs on {workers} worker(s): {wall:.1f} s, {rate[workers]:.1f} runs/min "
-              f"(steady state {runs / busy * 60:.1f} runs/min; {len(res.errors)} errors)")
+        print(
+            f"sweep paper, {runs} runs on {workers} worker(s): {wall:.1f} s, {rate[workers]:.1f} runs/min "
+            f"(steady state {runs / busy * 60:.1f} runs/min; {len(res.errors)} errors)"
+        )
     print(f"sweep speed-up, 2 workers over 1: {rate[2] / rate[1]:.2f}x")

@@ -11,18 +11,24 @@ numerics: fitting, evaluating), ``crazyswarm`` (the files), ``templates`` (crazy
 fly.py), ``feed`` (the physics loop's reference source).
 """
 
-from .crazyswarm import (
-           HEADER,
-           drone_names,
-           export_crazyswarm,
-           fit_run,
-           read_crazyswarm,
-           read_trajectory_csv,
-)
+from .crazyswarm import HEADER, drone_names, export_crazyswarm, fit_run, read_crazyswarm, read_trajectory_csv
 from .feed import PolynomialFeed
 from .lab import CRAZYFLIE, DESIGN_SHARE, DroneClass
 from .polynomials import MAX_PIECES, FitTolerance, Trajectory, fit_reference
 
-__all__ = ["export_crazyswarm", "read_crazyswarm", "read_trajectory_csv", "fit_run", "PolynomialFeed", "Trajectory",
-           "FitTolerance", "fit_reference", "DroneClass", "CRAZYFLIE", "DESIGN_SHARE",
-           "HEADER", "MAX_PIECES", "drone_names"]
+__all__ = [
+    "export_crazyswarm",
+    "read_crazyswarm",
+    "read_trajectory_csv",
+    "fit_run",
+    "PolynomialFeed",
+    "Trajectory",
+    "FitTolerance",
+    "fit_reference",
+    "DroneClass",
+    "CRAZYFLIE",
+    "DESIGN_SHARE",
+    "HEADER",
+    "MAX_PIECES",
+    "drone_names",
+]

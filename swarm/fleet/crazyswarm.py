@@ -37,7 +37,7 @@ HEADER = "duration," + ",".join(f"{a}^{k}" for a in AXES for k in range(DEGREE +
 COLUMNS = HEADER.split(",")
 JOIN_TOL = (1e-6, 1e-5, 1e-4)  # m, m/s, m/s^2: how far pieces may part at a joint (rounding, not edits)
 FIT = FitTolerance()  # half the export's bounds of 1 cm and 5 cm/s, at the log's samples
-LIMIT_TOL = 1e-3               # relative: a limit counts as kept within this
+LIMIT_TOL = 1e-3  # relative: a limit counts as kept within this
 
 
 def drone_names(n: int) -> list[str]:
@@ -62,14 +62,23 @@ def _load_run(run) -> _Run:
     """A FlightResult (``scenario``, ``log``, ``success``) or a run folder (``swarm run --out``)."""
     if hasattr(run, "log") and hasattr(run, "scenario"):
         log = run.log
-        return _Run(run.scenario, np.asarray(log["t"]), np.asarray(log["ref_pos"]), np.asarray(log["ref_vel"]),
-                    bool(run.success), f"run of {run.scenario.name!r}")
+        return _Run(
+            run.scenario,
+            np.asarray(log["t"]),
+            np.asarray(log["ref_pos"]),
+            np.asarray(log["ref_vel"]),
+            bool(run.success),
+            f"run of {run.scenario.name!r}",
+        )
     from ..scenario import load as load_scenario
+
     folder = Path(run)
     for name in ("log.npz", "metrics.json", "scenario.toml"):
         if not (folder / name).is_file():
-            raise UsageError(f"{folder}: no {name}: not a run folder (swarm run --out DIR writes log.npz, "
-                             "metrics.json and scenario.toml)")
+            raise UsageError(
+                f"{folder}: no {name}: not a run folder (swarm run --out DIR writes log.npz, "
+                "metrics.json and scenario.toml)"
+            )
     with np.load(folder / "log.npz") as log:
         missing = [k for k in ("t", "ref_pos", "ref_vel") if k not in log]
         if missing:
@@ -83,9 +92,13 @@ def _start_and_samples(run: _Run) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Times (T,) from the start t_start, positions and velocities (T, N, 3) with the start point
     (the planner's first reference, at rest) first."""
     from ..planning.targets import desired_positions
+
     sc = run.scenario
-    start = sc.length_scale * desired_positions(sc.formation, sc.schedule, np.array([sc.t_start]), 0)[0, 0] \
-        + [0.0, 0.0, sc.altitude]
+    start = sc.length_scale * desired_positions(sc.formation, sc.schedule, np.array([sc.t_start]), 0)[0, 0] + [
+        0.0,
+        0.0,
+        sc.altitude,
+    ]
     keep = run.t > sc.t_start + 1e-9
     t = np.concatenate([[sc.t_start], run.t[keep]]) - sc.t_start
     pos = np.concatenate([start[None], run.ref_pos[keep]])
@@ -96,25 +109,32 @@ def _start_and_samples(run: _Run) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _check_class(run: _Run, fleet: DroneClass) -> None:
     """Refuse a run of another drone class, a failed run, or references beyond the class's limits."""
     from ..world.drone import load_drone  # MuJoCo: the drone's mass from its model
+
     sc = run.scenario
     drone = load_drone(sc.drone)
     lo, hi = fleet.mass
     if not lo <= drone.mass <= hi:
-        raise UsageError(f"{run.label}: flown by {Path(sc.drone).name}, a {drone.mass * 1e3:.0f} g drone, not a "
-                         f"{fleet.name} ({lo * 1e3:.0f}-{hi * 1e3:.0f} g): the export writes trajectories only for "
-                         "the drone class they were flown with and never scales them")
+        raise UsageError(
+            f"{run.label}: flown by {Path(sc.drone).name}, a {drone.mass * 1e3:.0f} g drone, not a "
+            f"{fleet.name} ({lo * 1e3:.0f}-{hi * 1e3:.0f} g): the export writes trajectories only for "
+            "the drone class they were flown with and never scales them"
+        )
     if not run.success:
         raise UsageError(f"{run.label}: the run failed (swarm run reports why): export a run that passed")
     t, _, vel = _start_and_samples(run)
     speed = np.linalg.norm(vel, axis=-1)
     acc = np.linalg.norm(np.gradient(vel, t, axis=0), axis=-1)
-    for what, value, limit, unit in (("speed", speed, fleet.max_speed, "m/s"),
-                                     ("acceleration", acc, fleet.max_accel, "m/s^2")):
+    for what, value, limit, unit in (
+        ("speed", speed, fleet.max_speed, "m/s"),
+        ("acceleration", acc, fleet.max_accel, "m/s^2"),
+    ):
         if value.max() > limit * (1 + LIMIT_TOL):
             k, i = np.unravel_index(int(np.argmax(value)), value.shape)
-            raise UsageError(f"{run.label}: drone {i}'s reference reaches a {what} of {value[k, i]:.2f} {unit} at "
-                             f"t = {t[k] + sc.t_start:.2f} s, beyond the {fleet.name} lab's {limit:g} {unit}: design "
-                             "the maneuver within it ([maneuver] max_speed, max_accel); the export never scales it")
+            raise UsageError(
+                f"{run.label}: drone {i}'s reference reaches a {what} of {value[k, i]:.2f} {unit} at "
+                f"t = {t[k] + sc.t_start:.2f} s, beyond the {fleet.name} lab's {limit:g} {unit}: design "
+                "the maneuver within it ([maneuver] max_speed, max_accel); the export never scales it"
+            )
 
 
 def fit_run(run, fleet: DroneClass = CRAZYFLIE, tol: FitTolerance = FIT) -> list[Trajectory]:
@@ -131,9 +151,11 @@ def _fit(r: _Run, fleet: DroneClass, tol: FitTolerance) -> list[Trajectory]:
     for i, name in enumerate(drone_names(pos.shape[1])):
         traj, count = fit_reference(t, pos[:, i], vel[:, i], tol, caps=(fleet.max_speed, fleet.max_accel))
         if traj is None:
-            raise UsageError(f"{r.label}: drone {i} ({name}) needs {count} polynomial pieces to stay within "
-                             f"{tol.position * 100:g} cm and {tol.velocity * 100:g} cm/s of its reference, more than "
-                             f"the {MAX_PIECES} a Crazyflie's trajectory memory holds")
+            raise UsageError(
+                f"{r.label}: drone {i} ({name}) needs {count} polynomial pieces to stay within "
+                f"{tol.position * 100:g} cm and {tol.velocity * 100:g} cm/s of its reference, more than "
+                f"the {MAX_PIECES} a Crazyflie's trajectory memory holds"
+            )
         out.append(traj)
     return out
 
@@ -162,11 +184,16 @@ def export_crazyswarm(result_or_run_dir, out_dir: str | os.PathLike, fleet: Dron
     r = _load_run(result_or_run_dir)
     trajs = _fit(r, fleet, FIT)
     names = drone_names(len(trajs))
-    stale = sorted(p.name for p in out.glob("cf*.csv") if re.fullmatch(r"cf[0-9]+", p.stem) and p.stem not in names) \
-        if out.is_dir() else []
+    stale = (
+        sorted(p.name for p in out.glob("cf*.csv") if re.fullmatch(r"cf[0-9]+", p.stem) and p.stem not in names)
+        if out.is_dir()
+        else []
+    )
     if stale:
-        raise UsageError(f"{out}: holds {', '.join(stale)} of another export, which a reader would take for "
-                         f"drones of this one: export into an empty folder")
+        raise UsageError(
+            f"{out}: holds {', '.join(stale)} of another export, which a reader would take for "
+            f"drones of this one: export into an empty folder"
+        )
     _, pos, _ = _start_and_samples(r)
     files = {f"{n}.csv": csv_text(tr) for n, tr in zip(names, trajs)}
     files["crazyflies.yaml"] = crazyflies_yaml(names, pos[0], fleet)
@@ -189,8 +216,9 @@ def _rows(path: Path) -> list[tuple[int, list[str]]]:
     if not lines or not lines[0].strip():
         raise UsageError(f"{path}: row 1: empty; expected the header {HEADER[:24]}... and one row per piece")
     if [c.strip() for c in lines[0].split(",")] != COLUMNS:
-        raise UsageError(f"{path}: row 1: the header is not Crazyswarm2's uav_trajectory columns "
-                         f"({HEADER[:24]}..., 33 columns)")
+        raise UsageError(
+            f"{path}: row 1: the header is not Crazyswarm2's uav_trajectory columns ({HEADER[:24]}..., 33 columns)"
+        )
     return [(n, line.split(",")) for n, line in enumerate(lines[1:], start=2) if line.strip()]
 
 
@@ -203,8 +231,10 @@ def read_trajectory_csv(path: str | os.PathLike, fleet: DroneClass = CRAZYFLIE) 
     values = np.zeros((len(rows), len(COLUMNS)))
     for k, (n, fields) in enumerate(rows):
         if len(fields) != len(COLUMNS):
-            raise UsageError(f"{path}: row {n}: {len(fields)} columns, expected {len(COLUMNS)} (the duration and "
-                             f"{DEGREE + 1} coefficients each of x, y, z and yaw)")
+            raise UsageError(
+                f"{path}: row {n}: {len(fields)} columns, expected {len(COLUMNS)} (the duration and "
+                f"{DEGREE + 1} coefficients each of x, y, z and yaw)"
+            )
         for j, f in enumerate(fields):
             try:
                 values[k, j] = float(f)
@@ -215,8 +245,10 @@ def read_trajectory_csv(path: str | os.PathLike, fleet: DroneClass = CRAZYFLIE) 
         if values[k, 0] <= 0:
             raise UsageError(f"{path}: row {n}: duration {values[k, 0]:g} s: must be positive")
     if not 2 <= len(rows) <= MAX_PIECES:
-        raise UsageError(f"{path}: {len(rows)} pieces: an exported trajectory has 2 to {MAX_PIECES} (the "
-                         "Crazyflie's trajectory memory holds 31)")
+        raise UsageError(
+            f"{path}: {len(rows)} pieces: an exported trajectory has 2 to {MAX_PIECES} (the "
+            "Crazyflie's trajectory memory holds 31)"
+        )
     traj = Trajectory(durations=values[:, 0].copy(), coeffs=values[:, 1:].reshape(-1, 4, DEGREE + 1))
     _check_joints(path, traj, rows)
     _check_limits(path, traj, rows, fleet)
@@ -227,20 +259,27 @@ def _check_joints(path: Path, traj: Trajectory, rows) -> None:
     jumps = np.abs(traj.joints(2)).max(axis=-1)  # (P - 1, 3): position, velocity, acceleration (x, y, z, yaw)
     for k, d in zip(*np.nonzero(jumps > np.array(JOIN_TOL))):
         what, unit = (("position", "m"), ("velocity", "m/s"), ("acceleration", "m/s^2"))[d]
-        raise UsageError(f"{path}: row {rows[k + 1][0]}: the piece starts {jumps[k, d]:.3g} {unit} off in {what} "
-                         "from where the one before ends: the pieces must join in position, velocity and acceleration")
+        raise UsageError(
+            f"{path}: row {rows[k + 1][0]}: the piece starts {jumps[k, d]:.3g} {unit} off in {what} "
+            "from where the one before ends: the pieces must join in position, velocity and acceleration"
+        )
 
 
 def _check_limits(path: Path, traj: Trajectory, rows, fleet: DroneClass) -> None:
     t = np.concatenate([np.linspace(a, a + d, 65) for a, d in zip(traj.breaks[:-1], traj.durations)])
     ev = traj.evaluate(t, 2)
-    for order, what, limit, unit in ((1, "speed", fleet.max_speed, "m/s"), (2, "acceleration", fleet.max_accel, "m/s^2")):
+    for order, what, limit, unit in (
+        (1, "speed", fleet.max_speed, "m/s"),
+        (2, "acceleration", fleet.max_accel, "m/s^2"),
+    ):
         value = np.linalg.norm(ev[order, :, :3], axis=1)
         if value.max() > limit * (1 + LIMIT_TOL):
             k = int(np.argmax(value))
             piece = min(int(np.searchsorted(traj.breaks, t[k], side="right")) - 1, traj.pieces - 1)
-            raise UsageError(f"{path}: row {rows[piece][0]}: the {what} reaches {value[k]:.2f} {unit} at t = "
-                             f"{t[k]:.2f} s, beyond the {fleet.name} lab's {limit:g} {unit}")
+            raise UsageError(
+                f"{path}: row {rows[piece][0]}: the {what} reaches {value[k]:.2f} {unit} at t = "
+                f"{t[k]:.2f} s, beyond the {fleet.name} lab's {limit:g} {unit}"
+            )
 
 
 def read_crazyswarm(directory: str | os.PathLike, fleet: DroneClass = CRAZYFLIE) -> dict[str, Trajectory]:
@@ -258,5 +297,7 @@ def read_crazyswarm(directory: str | os.PathLike, fleet: DroneClass = CRAZYFLIE)
         raise UsageError(f"{folder}: no trajectories cf1.csv, cf2.csv, ... (swarm.fleet.export_crazyswarm writes them)")
     missing = [i for i in range(1, max(found) + 1) if i not in found]
     if missing:
-        raise UsageError(f"{folder}: cf{missing[0]}.csv is missing (found {', '.join(f'cf{i}' for i in sorted(found))})")
+        raise UsageError(
+            f"{folder}: cf{missing[0]}.csv is missing (found {', '.join(f'cf{i}' for i in sorted(found))})"
+        )
     return {f"cf{i}": read_trajectory_csv(found[i], fleet) for i in sorted(found)}

@@ -60,17 +60,25 @@ class PolynomialFeed:
 
     def _check(self, trajs: dict[str, Trajectory], label: str) -> None:
         from ..planning.targets import desired_positions
+
         sc = self.sc
-        start = sc.length_scale * desired_positions(sc.formation, sc.schedule, np.array([sc.t_start]), 0)[0, 0] \
-            + [0.0, 0.0, sc.altitude]
+        start = sc.length_scale * desired_positions(sc.formation, sc.schedule, np.array([sc.t_start]), 0)[0, 0] + [
+            0.0,
+            0.0,
+            sc.altitude,
+        ]
         for i, (name, tr) in enumerate(trajs.items()):
             off = float(np.linalg.norm(self._d[0, 0, i] - start[i]))
             if off > START_TOL:
-                raise UsageError(f"{label}: {name} starts {off:.3f} m from drone {i}'s start in {sc.name!r} "
-                                 f"({', '.join(f'{v:.2f}' for v in start[i])}): exported from another scenario?")
+                raise UsageError(
+                    f"{label}: {name} starts {off:.3f} m from drone {i}'s start in {sc.name!r} "
+                    f"({', '.join(f'{v:.2f}' for v in start[i])}): exported from another scenario?"
+                )
             if abs(tr.duration - sc.duration) > DURATION_TOL:
-                raise UsageError(f"{label}: {name} lasts {tr.duration:.2f} s, {sc.name!r} {sc.duration:.2f} s: "
-                                 "exported from another scenario?")
+                raise UsageError(
+                    f"{label}: {name} lasts {tr.duration:.2f} s, {sc.name!r} {sc.duration:.2f} s: "
+                    "exported from another scenario?"
+                )
 
     def _state(self, j: int) -> tuple[np.ndarray, np.ndarray]:
         """Paper-unit agent states (n, m, 3) and inputs (n, 3) at physics step j from the start."""

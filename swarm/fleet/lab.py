@@ -22,12 +22,13 @@ class DroneClass:
     """A real fleet's drone and the limits its lab flies it within."""
 
     name: str
-    mass: tuple[float, float]   # kg, the range a model of this class weighs
-    max_speed: float            # m/s, every drone's reference
-    max_accel: float            # m/s^2, every drone's reference (gravity not included)
-    clearance: float            # m, between hulls and from a hull to any gate
-    robot_type: str             # the robot type in Crazyswarm2's crazyflies.yaml
+    mass: tuple[float, float]  # kg, the range a model of this class weighs
+    max_speed: float  # m/s, every drone's reference
+    max_accel: float  # m/s^2, every drone's reference (gravity not included)
+    clearance: float  # m, between hulls and from a hull to any gate
+    robot_type: str  # the robot type in Crazyswarm2's crazyflies.yaml
 
 
-CRAZYFLIE = DroneClass(name="Crazyflie 2.x", mass=(0.025, 0.040), max_speed=1.0, max_accel=2.0, clearance=0.15,
-                       robot_type="cf21")
+CRAZYFLIE = DroneClass(
+    name="Crazyflie 2.x", mass=(0.025, 0.040), max_speed=1.0, max_accel=2.0, clearance=0.15, robot_type="cf21"
+)

@@ -23,9 +23,9 @@ from scipy.interpolate import BPoly, PPoly
 
 __all__ = ["Trajectory", "FitTolerance", "fit_reference", "MAX_PIECES", "DEGREE"]
 
-DEGREE = 7               # the format's polynomial degree (8 coefficients per axis)
-MAX_PIECES = 31          # the Crazyflie firmware's 4 KB trajectory memory holds 31 pieces of 4 x 8 floats
-SEARCH_PIECES = 2000     # the refinement gives up here and reports that many as needed
+DEGREE = 7  # the format's polynomial degree (8 coefficients per axis)
+MAX_PIECES = 31  # the Crazyflie firmware's 4 KB trajectory memory holds 31 pieces of 4 x 8 floats
+SEARCH_PIECES = 2000  # the refinement gives up here and reports that many as needed
 
 
 @dataclass(frozen=True)
@@ -33,8 +33,8 @@ class FitTolerance:
     """How close the fit must stay to the reference at every sample (half the export's bounds by
     default: the fit is checked on the samples, so the room between samples is kept)."""
 
-    position: float = 0.005   # m
-    velocity: float = 0.025   # m/s
+    position: float = 0.005  # m
+    velocity: float = 0.025  # m/s
 
 
 @dataclass(frozen=True)
@@ -99,37 +99,53 @@ def _derivative_at(c: np.ndarray, d: int, tau: float) -> np.ndarray:
 def _pieces(t: np.ndarray, knots: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> Trajectory:
     """The quintic Hermite pieces between samples ``knots`` (K,) (indices into t); yaw 0."""
     tk = t[knots]
-    y = np.stack([p[knots], v[knots], a[knots]], axis=1)     # (K, 3 derivatives, 3 axes)
+    y = np.stack([p[knots], v[knots], a[knots]], axis=1)  # (K, 3 derivatives, 3 axes)
     pp = PPoly.from_bernstein_basis(BPoly.from_derivatives(tk, y))
-    c = pp.c[::-1]                                            # (6, P, 3), constant first
+    c = pp.c[::-1]  # (6, P, 3), constant first
     coeffs = np.zeros((len(tk) - 1, 4, DEGREE + 1))
-    coeffs[:, :3, :c.shape[0]] = c.transpose(1, 2, 0)
+    coeffs[:, :3, : c.shape[0]] = c.transpose(1, 2, 0)
     return Trajectory(durations=np.diff(tk), coeffs=coeffs)
 
 
-def _misses(traj: Trajectory, t: np.ndarray, knots: np.ndarray, p: np.ndarray, v: np.ndarray,
-            tol: FitTolerance, caps: tuple[float, float] | None) -> np.ndarray:
+def _misses(
+    traj: Trajectory,
+    t: np.ndarray,
+    knots: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    tol: FitTolerance,
+    caps: tuple[float, float] | None,
+) -> np.ndarray:
     """(P,) bool: the pieces whose samples miss the tolerances (or, with ``caps`` (speed m/s,
     acceleration m/s^2), whose polynomial leaves them at the samples or between them)."""
     tt = t - t[knots[0]]
     ev = traj.evaluate(tt, 2)
-    bad_sample = (np.linalg.norm(ev[0, :, :3] - p, axis=1) > tol.position) \
-        | (np.linalg.norm(ev[1, :, :3] - v, axis=1) > tol.velocity)
+    bad_sample = (np.linalg.norm(ev[0, :, :3] - p, axis=1) > tol.position) | (
+        np.linalg.norm(ev[1, :, :3] - v, axis=1) > tol.velocity
+    )
     piece = np.clip(np.searchsorted(traj.breaks, tt, side="right") - 1, 0, traj.pieces - 1)
     bad = np.zeros(traj.pieces, dtype=bool)
     bad[piece[bad_sample]] = True
     if caps is not None:
         mid = (tt[:-1] + tt[1:]) / 2
         ev_mid = traj.evaluate(np.concatenate([tt, mid]), 2)
-        fast = (np.linalg.norm(ev_mid[1, :, :3], axis=1) > caps[0]) | (np.linalg.norm(ev_mid[2, :, :3], axis=1) > caps[1])
+        fast = (np.linalg.norm(ev_mid[1, :, :3], axis=1) > caps[0]) | (
+            np.linalg.norm(ev_mid[2, :, :3], axis=1) > caps[1]
+        )
         where = np.clip(np.searchsorted(traj.breaks, np.concatenate([tt, mid]), side="right") - 1, 0, traj.pieces - 1)
         bad[where[fast]] = True
     return bad
 
 
-def fit_reference(t: np.ndarray, p: np.ndarray, v: np.ndarray, tol: FitTolerance = FitTolerance(),
-                  caps: tuple[float, float] | None = None, min_pieces: int = 2,
-                  max_pieces: int = MAX_PIECES) -> tuple[Trajectory | None, int]:
+def fit_reference(
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    tol: FitTolerance = FitTolerance(),
+    caps: tuple[float, float] | None = None,
+    min_pieces: int = 2,
+    max_pieces: int = MAX_PIECES,
+) -> tuple[Trajectory | None, int]:
     """Fit one drone's sampled reference: ``t`` (T,) s, ``p``, ``v`` (T, 3) m, m/s.
 
     Returns the trajectory (time 0 at t[0]) with the fewest pieces the refinement found, at least

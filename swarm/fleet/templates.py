@@ -26,17 +26,38 @@ def _number(v: float) -> str:
 
 def crazyflies_yaml(names: list[str], starts: np.ndarray, fleet: DroneClass) -> str:
     """The configuration of drones ``names`` whose trajectories start at ``starts`` (N, 3) m."""
-    lines = [f"# Crazyswarm2 configuration of {len(names)} {fleet.name} drones, written by swarm.fleet.export_crazyswarm.",
-             "# Each drone sits on the floor below its trajectory's first point; set the uris to your radios.",
-             "robots:"]
+    lines = [
+        f"# Crazyswarm2 configuration of {len(names)} {fleet.name} drones, written by swarm.fleet.export_crazyswarm.",
+        "# Each drone sits on the floor below its trajectory's first point; set the uris to your radios.",
+        "robots:",
+    ]
     for i, (name, p) in enumerate(zip(names, starts)):
-        lines += [f"  {name}:", "    enabled: true", f"    uri: {RADIO.format(i + 1)}",
-                  f"    initial_position: [{_number(p[0])}, {_number(p[1])}, 0.0]", f"    type: {fleet.robot_type}"]
-    lines += ["robot_types:", f"  {fleet.robot_type}:", "    motion_capture:", "      enabled: true",
-              "      marker: default_single_marker", "      dynamics: default", "    big_quad: false",
-              "    battery:", "      voltage_warning: 3.8  # V", "      voltage_critical: 3.7  # V",
-              "all:", "  firmware_params:", "    commander:", "      enHighLevel: 1",
-              "    stabilizer:", "      estimator: 2  # 2: Kalman", "      controller: 2  # 2: Mellinger"]
+        lines += [
+            f"  {name}:",
+            "    enabled: true",
+            f"    uri: {RADIO.format(i + 1)}",
+            f"    initial_position: [{_number(p[0])}, {_number(p[1])}, 0.0]",
+            f"    type: {fleet.robot_type}",
+        ]
+    lines += [
+        "robot_types:",
+        f"  {fleet.robot_type}:",
+        "    motion_capture:",
+        "      enabled: true",
+        "      marker: default_single_marker",
+        "      dynamics: default",
+        "    big_quad: false",
+        "    battery:",
+        "      voltage_warning: 3.8  # V",
+        "      voltage_critical: 3.7  # V",
+        "all:",
+        "  firmware_params:",
+        "    commander:",
+        "      enHighLevel: 1",
+        "    stabilizer:",
+        "      estimator: 2  # 2: Kalman",
+        "      controller: 2  # 2: Mellinger",
+    ]
     return "\n".join(lines) + "\n"
 
 

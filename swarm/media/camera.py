@@ -15,23 +15,39 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Box", "Director", "Opening3", "Pose", "Rig", "SeeThrough", "View", "VIEWS", "bbox_corners",
-           "direction", "framing_distance", "inside_frame", "keep_out", "project", "segments_hit_box", "FOVY"]
+__all__ = [
+    "Box",
+    "Director",
+    "Opening3",
+    "Pose",
+    "Rig",
+    "SeeThrough",
+    "View",
+    "VIEWS",
+    "bbox_corners",
+    "direction",
+    "framing_distance",
+    "inside_frame",
+    "keep_out",
+    "project",
+    "segments_hit_box",
+    "FOVY",
+]
 
-FOVY = 40.0          # deg, vertical field of view of every view (MuJoCo's free camera: vis.global.fovy)
-PAD = 0.35           # m, the bounding box reaches this far beyond the drones' centres (half the F450's span)
-MARGIN = 0.4         # m, the camera keeps this far from any wall face (beyond the 0.2 m near plane)
+FOVY = 40.0  # deg, vertical field of view of every view (MuJoCo's free camera: vis.global.fovy)
+PAD = 0.35  # m, the bounding box reaches this far beyond the drones' centres (half the F450's span)
+MARGIN = 0.4  # m, the camera keeps this far from any wall face (beyond the 0.2 m near plane)
 
 
 @dataclass(frozen=True)
 class Pose:
     """A free camera: where it looks, from how far and from which direction (degrees)."""
 
-    lookat: np.ndarray   # (3,) m
-    distance: float      # m
-    azimuth: float       # deg
-    elevation: float     # deg, negative looks down
-    pos: np.ndarray      # (3,) m, the camera (after keep_out)
+    lookat: np.ndarray  # (3,) m
+    distance: float  # m
+    azimuth: float  # deg
+    elevation: float  # deg, negative looks down
+    pos: np.ndarray  # (3,) m, the camera (after keep_out)
 
 
 @dataclass(frozen=True)
@@ -86,8 +102,16 @@ def bbox_corners(points: np.ndarray, pad: float = PAD) -> np.ndarray:
     return np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
 
 
-def framing_distance(points: np.ndarray, lookat: np.ndarray, azimuth: float, elevation: float, aspect: float,
-                     fill: float, z_min: float = 3.0, fovy: float = FOVY) -> float:
+def framing_distance(
+    points: np.ndarray,
+    lookat: np.ndarray,
+    azimuth: float,
+    elevation: float,
+    aspect: float,
+    fill: float,
+    z_min: float = 3.0,
+    fovy: float = FOVY,
+) -> float:
     """The least distance from ``lookat`` at which every point lies within the central ``fill``
     of the frame (|x|, |y| <= fill in :func:`project`'s coordinates) at least ``z_min`` in front.
 
@@ -97,8 +121,9 @@ def framing_distance(points: np.ndarray, lookat: np.ndarray, azimuth: float, ele
     fwd, up, right = direction(azimuth, elevation)
     v = np.atleast_2d(points) - lookat
     ty = np.tan(np.radians(fovy) / 2)
-    need = np.maximum.reduce([np.abs(v @ right) / (fill * ty * aspect), np.abs(v @ up) / (fill * ty),
-                              np.full(len(v), z_min)])
+    need = np.maximum.reduce(
+        [np.abs(v @ right) / (fill * ty * aspect), np.abs(v @ up) / (fill * ty), np.full(len(v), z_min)]
+    )
     return float((need - v @ fwd).max())
 
 
@@ -131,15 +156,19 @@ def keep_out(pos: np.ndarray, boxes, margin: float = MARGIN) -> np.ndarray:
 class View:
     """A view's fixed direction and framing: the bounding box fills ``fill`` of the frame."""
 
-    azimuth: float       # deg
-    elevation: float     # deg
-    fill: float          # share of the half-frame (0..1) that the bounding box reaches
-    d_min: float = 6.0   # m, closest approach to the look-at point
+    azimuth: float  # deg
+    elevation: float  # deg
+    fill: float  # share of the half-frame (0..1) that the bounding box reaches
+    d_min: float = 6.0  # m, closest approach to the look-at point
 
 
 # behind-left and above; from ahead-left looking back (the opening view); the side; the top
-VIEWS = {"chase": View(30.0, -30.0, 0.8), "opening": View(145.0, -25.0, 0.8),
-         "side": View(90.0, -4.0, 0.8), "top": View(90.0, -89.0, 0.7)}
+VIEWS = {
+    "chase": View(30.0, -30.0, 0.8),
+    "opening": View(145.0, -25.0, 0.8),
+    "side": View(90.0, -4.0, 0.8),
+    "top": View(90.0, -89.0, 0.7),
+}
 
 
 class Rig:
@@ -195,8 +224,11 @@ class Director:
     def __init__(self, views, aspect: float, walls, openings, corridor=None, between: str = "chase"):
         self.views, self.openings, self.between = tuple(views), tuple(openings), between
         out = MARGIN + 0.2  # beyond the corridor's side wall or ceiling (0.1 m thick)
-        bounds = {} if corridor is None else {"side": ((1, -corridor.width / 2 - out),),
-                                              "top": ((2, corridor.height + out),)}
+        bounds = (
+            {}
+            if corridor is None
+            else {"side": ((1, -corridor.width / 2 - out),), "top": ((2, corridor.height + out),)}
+        )
         views = dict.fromkeys((*self.views, "chase"))  # chase always: the opening view's between crossings
         self.rigs = {v: Rig(VIEWS[v], aspect, walls, bounds.get(v, ())) for v in views}
         self.front = Rig(VIEWS["opening"], aspect, walls)
@@ -219,8 +251,10 @@ class Director:
             front = self.front.update(box, dt)
             rig = self.rigs["opening"]
             if op is not None:
-                out["opening"] = (rig.update(np.vstack([box, op.corners]), dt, ((0, op.x + self.ANCHOR),)),
-                                  f"opening: {op.wall}")
+                out["opening"] = (
+                    rig.update(np.vstack([box, op.corners]), dt, ((0, op.x + self.ANCHOR),)),
+                    f"opening: {op.wall}",
+                )
             else:
                 rig.distance = None  # the next crossing frames afresh
                 out["opening"] = out["chase"] if self.between == "chase" else (front, "front")

@@ -18,8 +18,10 @@ class GLError(RuntimeError):
 
 
 def _probe(backend: str) -> bool:
-    code = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"1\"/></worldbody></mujoco>');"
-            "r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); r.render()")
+    code = (
+        "import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"1\"/></worldbody></mujoco>');"
+        "r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); r.render()"
+    )
     env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
     try:
         return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=60).returncode == 0
@@ -32,13 +34,17 @@ def select_gl(choice: str = "auto") -> str:
     if choice not in ("auto", "egl", "osmesa"):
         raise GLError(f"--gl {choice!r}: choose auto, egl or osmesa")
     if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL") not in (None, choice) and choice != "auto":
-        raise GLError(f"mujoco was imported before the GL back-end was chosen (MUJOCO_GL={os.environ.get('MUJOCO_GL')})")
-    for b in (("egl", "osmesa") if choice == "auto" else (choice,)):
+        raise GLError(
+            f"mujoco was imported before the GL back-end was chosen (MUJOCO_GL={os.environ.get('MUJOCO_GL')})"
+        )
+    for b in ("egl", "osmesa") if choice == "auto" else (choice,):
         if _probe(b):
             os.environ["MUJOCO_GL"] = b
             os.environ["PYOPENGL_PLATFORM"] = b
             return b
-    hint = {"egl": "libegl1 and a Mesa EGL driver (Debian: apt-get install libegl1 libegl-mesa0)",
-            "osmesa": "OSMesa (Debian: apt-get install libosmesa6)"}
+    hint = {
+        "egl": "libegl1 and a Mesa EGL driver (Debian: apt-get install libegl1 libegl-mesa0)",
+        "osmesa": "OSMesa (Debian: apt-get install libosmesa6)",
+    }
     need = " or ".join(hint[b] for b in (("egl", "osmesa") if choice == "auto" else (choice,)))
     raise GLError(f"no off-screen OpenGL back-end works ({choice}); install {need}")

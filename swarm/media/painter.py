@@ -14,21 +14,15 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from ..planning.planner import formation_error
-from .camera import (
-    FOVY,
-    Box,
-    Director,
-    Opening3,
-    SeeThrough,
-    bbox_corners,
-    inside_frame,
-)
+from .camera import FOVY, Box, Director, Opening3, SeeThrough, bbox_corners, inside_frame
 from .visibility import Visibility
 
 __all__ = ["Painter", "fast_quality", "graph_segments", "maneuver_phase"]
 
-def graph_segments(pos: np.ndarray, edges, forward: np.ndarray, rim: float = 0.5, head: float = 0.7,
-                   wing: float = 0.3) -> np.ndarray:
+
+def graph_segments(
+    pos: np.ndarray, edges, forward: np.ndarray, rim: float = 0.5, head: float = 0.7, wing: float = 0.3
+) -> np.ndarray:
     """Line segments (M, 2, 3) that draw each edge (i, j) as an arrow from neighbour j to follower i.
 
     The head's tip sits ``rim`` short of agent i (outside its halo) and its two wings lie in the
@@ -79,6 +73,7 @@ class Painter:
 
     def __init__(self, sim, job):
         import mujoco  # in the worker only (see _render_frames)
+
         self.mj, self.sim, self.job = mujoco, sim, job
         self.model = model = sim.model
         if job.fast:
@@ -109,13 +104,16 @@ class Painter:
         self.trail = np.repeat(pos0[:, None, :], self.trail_len, axis=1)  # (n, K, 3), newest last
         self.vel = np.zeros_like(pos0)
         self._cameras(mujoco)
-        self.rec: dict[str, tuple[list, list, list, list]] = {v: ([], [], [], []) for v in job.cams}  # camera, bbox inside, measured frame, pixels
+        self.rec: dict[str, tuple[list, list, list, list]] = {
+            v: ([], [], [], []) for v in job.cams
+        }  # camera, bbox inside, measured frame, pixels
         self.drawn = 0
 
     def _cameras(self, mujoco) -> None:
         """The views' director, the walls' boxes and geoms (drawn see-through or left out of the
         segmentation pass) and one free mjvCamera per view."""
         from ..world.walls import opening_polygon
+
         model, scene, job, corridor = self.model, self.sim.scene, self.job, self.sim.sc.corridor
         names = [w.name for w in corridor.walls] if corridor is not None else []
         geoms: dict[str, list[int]] = {}
@@ -128,7 +126,7 @@ class Painter:
                 w = walls[name]
                 lo = np.array([w.x - w.thickness / 2, -corridor.width / 2, 0.0])
                 hi = np.array([w.x + w.thickness / 2, corridor.width / 2, corridor.height])
-            else:              # the corridor's sides and ceiling: boxes
+            else:  # the corridor's sides and ceiling: boxes
                 lo = (model.geom_pos[gs] - model.geom_size[gs]).min(axis=0)
                 hi = (model.geom_pos[gs] + model.geom_size[gs]).max(axis=0)
             boxes.append(Box(name, lo, hi, int(np.argmin(hi - lo))))
@@ -137,16 +135,22 @@ class Painter:
         self.clear_geoms = np.array([g for b in boxes if b.name not in names for g in geoms[b.name]], dtype=int)
         # a see-through wall: its pieces hidden, one pane over the whole wall (pieces drawn
         # translucent would stack a face wherever they meet)
-        rgba = [model.mat_rgba[model.geom_matid[g[0]]] if model.geom_matid[g[0]] >= 0 else model.geom_rgba[g[0]]
-                for g in self.wall_geoms]
+        rgba = [
+            model.mat_rgba[model.geom_matid[g[0]]] if model.geom_matid[g[0]] >= 0 else model.geom_rgba[g[0]]
+            for g in self.wall_geoms
+        ]
         self.pane = [np.array([*c[:3], self.PANE_ALPHA], np.float32) for c in rgba]
         self.groups = model.geom_group.copy()
         in_order = corridor.walls if corridor is not None else ()
-        openings = [Opening3(w.name, w.x, np.array([[w.x, y, z] for op in w.openings for y, z in opening_polygon(op)]))
-                    for w in in_order if w.openings]
+        openings = [
+            Opening3(w.name, w.x, np.array([[w.x, y, z] for op in w.openings for y, z in opening_polygon(op)]))
+            for w in in_order
+            if w.openings
+        ]
         self.aspect = job.width / job.height
-        self.director = Director(job.cams, self.aspect, boxes, openings, corridor,
-                                 between="front" if len(job.cams) > 1 else "chase")
+        self.director = Director(
+            job.cams, self.aspect, boxes, openings, corridor, between="front" if len(job.cams) > 1 else "chase"
+        )
         self.see = SeeThrough(self.walls, job.cams)
         self.cams = {v: mujoco.MjvCamera() for v in job.cams}
         for cam in self.cams.values():
@@ -161,8 +165,10 @@ class Painter:
         who = f"{self.sim.sc.name}: {len(fm.leaders)} leaders (halo)"
         legend = [(who, rgb(self.HALO_LEADER))]
         legend += [(f"{len(fm.followers)} followers (halo)", rgb(self.HALO_FOLLOWER))] if fm.followers else []
-        return legend + [("sphere: planner target", rgb(self.GHOST)),
-                         ("arrows: neighbour graph, j -> i", rgb(self.EDGE))]
+        return legend + [
+            ("sphere: planner target", rgb(self.GHOST)),
+            ("arrows: neighbour graph, j -> i", rgb(self.EDGE)),
+        ]
 
     def snapshot(self):
         """Copy what this frame shows before the physics thread moves on: (drone positions, targets,
@@ -182,8 +188,9 @@ class Painter:
         shots = self.director.update(pos, self.vel, dt)
         return {v: (pose, label, self.see.update(v, pose.pos, pos, self.vel, dt)) for v, (pose, label) in shots.items()}
 
-    def frame(self, shots: dict, pos: np.ndarray, targets: np.ndarray, t: float, err: float,
-              measure: bool = False) -> np.ndarray:
+    def frame(
+        self, shots: dict, pos: np.ndarray, targets: np.ndarray, t: float, err: float, measure: bool = False
+    ) -> np.ndarray:
         mj, model, view, job = self.mj, self.model, self.view, self.job
         mj.mj_kinematics(model, view)
         mj.mj_camlight(model, view)
@@ -234,8 +241,14 @@ class Painter:
             if scn.ngeom < scn.maxgeom:
                 w = self.walls[k]
                 scn.ngeom += 1
-                mj.mjv_initGeom(scn.geoms[scn.ngeom - 1], mj.mjtGeom.mjGEOM_BOX, (w.hi - w.lo) / 2, (w.hi + w.lo) / 2,
-                                np.eye(3).ravel(), self.pane[k])
+                mj.mjv_initGeom(
+                    scn.geoms[scn.ngeom - 1],
+                    mj.mjtGeom.mjGEOM_BOX,
+                    (w.hi - w.lo) / 2,
+                    (w.hi + w.lo) / 2,
+                    np.eye(3).ravel(),
+                    self.pane[k],
+                )
         if scn.maxgeom - scn.ngeom >= self.n * (self.trail_len + 1) + 3 * len(self.edges):
             self._overlay(scn, pos, targets)  # a scene this full gets no overlay geometry
         img = r.render()
@@ -281,10 +294,16 @@ class Painter:
 
     def visibility(self) -> dict:
         """{view: Visibility} of the frames drawn so far."""
-        return {v: Visibility(view=v, camera=np.array(c, dtype=float).reshape(-1, 3),
-                              bbox_inside=np.array(b, dtype=bool), measured=np.array(m, dtype=int),
-                              pixels=np.array(p, dtype=int).reshape(-1, self.n))
-                for v, (c, b, m, p) in self.rec.items()}
+        return {
+            v: Visibility(
+                view=v,
+                camera=np.array(c, dtype=float).reshape(-1, 3),
+                bbox_inside=np.array(b, dtype=bool),
+                measured=np.array(m, dtype=int),
+                pixels=np.array(p, dtype=int).reshape(-1, self.n),
+            )
+            for v, (c, b, m, p) in self.rec.items()
+        }
 
     def _overlay(self, scn, pos: np.ndarray, targets: np.ndarray) -> None:
         """Halos (leaders red, followers blue), planner targets as ghosts, trails and graph arrows."""
@@ -329,6 +348,7 @@ def fast_quality(model) -> None:
     model.vis.quality.offsamples = 0
     model.vis.quality.shadowsize = 1
     model.vis.quality.numslices, model.vis.quality.numstacks = 16, 10
-    see_through = [g for g in range(model.ngeom) if model.geom(g).name in
-                   ("corridor:left", "corridor:right", "corridor:ceiling")]
+    see_through = [
+        g for g in range(model.ngeom) if model.geom(g).name in ("corridor:left", "corridor:right", "corridor:ceiling")
+    ]
     model.geom_group[see_through] = 5

@@ -15,8 +15,14 @@ from ..world.walls import opening_polygon
 
 __all__ = ["plot_run", "switching_figure", "FIGURES"]
 
-FIGURES = ("trajectories.png", "tracking_errors.png", "control_inputs.png", "drone_tracking.png", "wall_clearance.png",
-           "switching.png")
+FIGURES = (
+    "trajectories.png",
+    "tracking_errors.png",
+    "control_inputs.png",
+    "drone_tracking.png",
+    "wall_clearance.png",
+    "switching.png",
+)
 _AXIS_COLORS = ("tab:red", "tab:green", "tab:blue")
 
 
@@ -29,8 +35,9 @@ def switching_figure(series, zoom: tuple[float, float] | None = None):
     """
     import matplotlib.pyplot as plt  # the caller has chosen the back-end
 
-    fig, axs = plt.subplots(len(series), 2, figsize=(11, 2.8 * len(series)), squeeze=False,
-                            gridspec_kw={"width_ratios": (3, 1)})
+    fig, axs = plt.subplots(
+        len(series), 2, figsize=(11, 2.8 * len(series)), squeeze=False, gridspec_kw={"width_ratios": (3, 1)}
+    )
     for row, (label, t, w) in enumerate(series):
         t, w = np.asarray(t), np.asarray(w)
         lo, hi = zoom if zoom is not None else (t[-1] - 0.1, t[-1])
@@ -39,8 +46,9 @@ def switching_figure(series, zoom: tuple[float, float] | None = None):
             for k in range(3):
                 axs[row, 0].plot(t, w[:, f, k], color=_AXIS_COLORS[k], lw=0.6, alpha=0.8)
                 axs[row, 1].step(t[inside], w[inside, f, k], where="post", color=_AXIS_COLORS[k], lw=0.8)
-        axs[row, 0].set_title(f"{label}: switching input c2 sigma_i of the followers (x red, y green, z blue)",
-                              fontsize=9)
+        axs[row, 0].set_title(
+            f"{label}: switching input c2 sigma_i of the followers (x red, y green, z blue)", fontsize=9
+        )
         axs[row, 1].set_title(f"t in [{lo:.2f}, {hi:.2f}] s", fontsize=9)
         axs[row, 0].set_ylabel("c2 sigma (m/s^m)")
         for ax in axs[row]:
@@ -80,6 +88,7 @@ def _read_log(run_dir: Path) -> tuple[dict, bool]:
 def plot_run(run_dir: Path, out: Path) -> list[Path]:
     """The figures of a run folder (``FIGURES``; a planner-only run has no drone-level ones)."""
     import matplotlib  # here, not at the top: importing it costs about 0.5 s of every command's start
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -101,8 +110,10 @@ def plot_run(run_dir: Path, out: Path) -> list[Path]:
     save(_planner_errors(plt, log, sc, colors), FIGURES[1])
     save(_inputs(plt, log, colors), FIGURES[2])
     if "switching" in log and log["switching"].size:  # the followers' switching input c2 sigma
-        save(switching_figure([("physics run" if physics else "planner-only run", log["t"], log["switching"])]),
-             FIGURES[5])
+        save(
+            switching_figure([("physics run" if physics else "planner-only run", log["t"], log["switching"])]),
+            FIGURES[5],
+        )
     if physics:
         save(_drone_errors(plt, log, colors), FIGURES[3])
         save(_clearance(plt, log, sc, colors), FIGURES[4])
@@ -115,8 +126,12 @@ def _trajectories(plt, log, sc, colors, leaders, physics):
     fig = plt.figure(figsize=(11, 5))
     ax = fig.add_subplot(projection="3d")
     for i in range(n):
-        ax.plot(*log["pos"][:, i].T, color=colors[i], lw=1.2, label=("leader" if i == leaders[0] else
-                                                                      "follower" if i == n - 1 else None))
+        ax.plot(
+            *log["pos"][:, i].T,
+            color=colors[i],
+            lw=1.2,
+            label=("leader" if i == leaders[0] else "follower" if i == n - 1 else None),
+        )
     if sc is not None and sc.corridor is not None:
         for w in sc.corridor.walls:
             for op in w.openings:
@@ -126,13 +141,20 @@ def _trajectories(plt, log, sc, colors, leaders, physics):
         if physics and sc.corridor.walls:  # the shape held at each wall: targets as its centre crosses
             cx = log["ref_star"][..., 0].mean(axis=1)
             for j, w in enumerate(sc.corridor.walls):
-                ax.scatter(*log["ref_star"][int(np.argmin(np.abs(cx - w.x)))].T, c=colors, s=14, marker="s",
-                           depthshade=False, label="shape at each wall" if j == 0 else None)
+                ax.scatter(
+                    *log["ref_star"][int(np.argmin(np.abs(cx - w.x)))].T,
+                    c=colors,
+                    s=14,
+                    marker="s",
+                    depthshade=False,
+                    label="shape at each wall" if j == 0 else None,
+                )
     ax.set_xlabel("x (m)"), ax.set_ylabel("y (m)"), ax.set_zlabel("z (m)")
     ax.set_box_aspect((4, 1, 0.6))
-    ax.set_title("Trajectories of the leaders (red) and followers (blue)" + ("; openings in orange, the shape at "
-                                                                             "each wall as squares" if physics else
-                                                                             " (planner, paper units)"))
+    ax.set_title(
+        "Trajectories of the leaders (red) and followers (blue)"
+        + ("; openings in orange, the shape at each wall as squares" if physics else " (planner, paper units)")
+    )
     ax.legend(loc="upper left")
     return fig
 
@@ -192,5 +214,3 @@ def _clearance(plt, log, sc, colors):
     ax.set_title("Wall clearance inside the openings (drone hull to the opening's edge)")
     ax.grid(alpha=0.3)
     return fig
-
-

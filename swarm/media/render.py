@@ -42,12 +42,20 @@ from .visibility import MIN_PIXELS, Visibility, visibility_lines
 if TYPE_CHECKING:
     from ..scenario import Scenario
 
-__all__ = ["check_options", "graph_segments", "render_scenario", "visibility_lines", "Visibility", "CAMERAS",
-           "GRID", "MIN_PIXELS"]
+__all__ = [
+    "check_options",
+    "graph_segments",
+    "render_scenario",
+    "visibility_lines",
+    "Visibility",
+    "CAMERAS",
+    "GRID",
+    "MIN_PIXELS",
+]
 
 CAMERAS = ("chase", "opening", "side", "top", "grid")
 GRID = ("chase", "opening", "side", "top")  # the grid's tiles: left to right, top to bottom
-MEASURES_PER_S = 3      # segmentation passes per second of video, by default (each costs about a frame)
+MEASURES_PER_S = 3  # segmentation passes per second of video, by default (each costs about a frame)
 
 
 @dataclass(frozen=True)
@@ -55,7 +63,7 @@ class _Job:
     """One video: the scenario and the drawing options, run in a fresh worker process."""
 
     sc: Scenario
-    make_sim: Callable    # scenario -> SwarmSim (swarm.build.make_sim), run in the worker
+    make_sim: Callable  # scenario -> SwarmSim (swarm.build.make_sim), run in the worker
     width: int
     height: int
     cams: tuple
@@ -63,8 +71,8 @@ class _Job:
     fps: int
     path: str
     suffix: str
-    start: float          # s from the run's start: frames before it are flown, not drawn
-    measure_every: int    # segmentation pass every k-th drawn frame (0: none)
+    start: float  # s from the run's start: frames before it are flown, not drawn
+    measure_every: int  # segmentation pass every k-th drawn frame (0: none)
 
 
 def check_options(output: Path, camera: str, width: int, height: int, fps: int, quality: str) -> None:
@@ -80,13 +88,27 @@ def check_options(output: Path, camera: str, width: int, height: int, fps: int, 
         raise UsageError(f"video size {width}x{height} at {fps} fps is out of range (16x16 .. 3840x2160, fps >= 1)")
     if (suffix == ".mp4" or camera == "grid") and (width % 2 or height % 2):
         why = "an mp4 (H.264 with 4:2:0 chroma)" if suffix == ".mp4" else "the grid (2 x 2 tiles)"
-        raise UsageError(f"video size {width}x{height}: {why} needs an even width and height, "
-                         f"e.g. {width - width % 2}x{height - height % 2}")
+        raise UsageError(
+            f"video size {width}x{height}: {why} needs an even width and height, "
+            f"e.g. {width - width % 2}x{height - height % 2}"
+        )
 
 
-def render_scenario(sc, output: Path, *, make_sim: Callable, camera: str = "chase", width: int = 1280,
-                    height: int = 720, fps: int = 30, quality: str = "fast", duration: float | None = None,
-                    progress: bool = True, start: float = 0.0, measure_every: int | None = None) -> dict:
+def render_scenario(
+    sc,
+    output: Path,
+    *,
+    make_sim: Callable,
+    camera: str = "chase",
+    width: int = 1280,
+    height: int = 720,
+    fps: int = 30,
+    quality: str = "fast",
+    duration: float | None = None,
+    progress: bool = True,
+    start: float = 0.0,
+    measure_every: int | None = None,
+) -> dict:
     """Run the scenario and write its video; returns frames, wall time, frames per second and
     ``visibility`` ({view: :class:`Visibility`}).
 
@@ -121,8 +143,19 @@ def render_scenario(sc, output: Path, *, make_sim: Callable, camera: str = "chas
     t0 = _time.perf_counter()
     t_first = None
     with atomic_path(output) as tmp:
-        job = _Job(sc=sc, make_sim=make_sim, width=w, height=h, cams=cams, fast=quality == "fast", fps=fps,
-                   path=str(tmp), suffix=suffix, start=start, measure_every=measure_every)
+        job = _Job(
+            sc=sc,
+            make_sim=make_sim,
+            width=w,
+            height=h,
+            cams=cams,
+            fast=quality == "fast",
+            fps=fps,
+            path=str(tmp),
+            suffix=suffix,
+            start=start,
+            measure_every=measure_every,
+        )
         worker = ctx.Process(target=_worker, args=(job, reports), daemon=True)
         worker.start()
         try:
@@ -148,9 +181,16 @@ def render_scenario(sc, output: Path, *, make_sim: Callable, camera: str = "chas
             raise RuntimeError(f"render worker failed: {msg}")
     wall = _time.perf_counter() - t0
     startup = (t_first - t0) if t_first is not None else 0.0  # spawn, imports, model, GL context, pre-roll
-    return {"frames": n_frames, "wall_time_s": wall, "fps_rendered": n_frames / wall,
-            "fps_steady": (n_frames - 1) / max(wall - startup, 1e-9), "startup_s": startup, "path": str(output),
-            "visibility": msg, "measure_every": measure_every}
+    return {
+        "frames": n_frames,
+        "wall_time_s": wall,
+        "fps_rendered": n_frames / wall,
+        "fps_steady": (n_frames - 1) / max(wall - startup, 1e-9),
+        "startup_s": startup,
+        "path": str(output),
+        "visibility": msg,
+        "measure_every": measure_every,
+    }
 
 
 def _worker(job: _Job, reports) -> None:
@@ -200,8 +240,16 @@ def _render_frames(job: _Job, reports) -> dict:
 def _writer(job: _Job):
     if job.suffix == ".mp4":  # x264 shares the cores with the rasteriser: the fastest preset
         import imageio.v2 as imageio  # with the world, in the worker only
-        return imageio.get_writer(job.path, format="FFMPEG", fps=job.fps, macro_block_size=1, codec="libx264",
-                                  quality=7, output_params=["-preset", "ultrafast" if job.fast else "medium"])
+
+        return imageio.get_writer(
+            job.path,
+            format="FFMPEG",
+            fps=job.fps,
+            macro_block_size=1,
+            codec="libx264",
+            quality=7,
+            output_params=["-preset", "ultrafast" if job.fast else "medium"],
+        )
     return _GifWriter(Path(job.path), job.fps)
 
 
@@ -220,7 +268,12 @@ class _GifWriter:
 
     def __exit__(self, exc_type, *exc) -> None:
         if exc_type is None and self.frames:
-            self.frames[0].save(self.path, format="GIF", save_all=True, append_images=self.frames[1:],
-                                duration=round(1000 / self.fps), loop=0, optimize=True)
-
-
+            self.frames[0].save(
+                self.path,
+                format="GIF",
+                save_all=True,
+                append_images=self.frames[1:],
+                duration=round(1000 / self.fps),
+                loop=0,
+                optimize=True,
+            )

@@ -28,17 +28,17 @@ from .painter import maneuver_phase
 
 __all__ = ["DISPLAY_HZ", "Contact3", "Replay", "Verdict", "load_run", "replay_from_result", "replay_of_scenario"]
 
-DISPLAY_HZ = 30.0   # frames per second of the view, at most
+DISPLAY_HZ = 30.0  # frames per second of the view, at most
 
 
 @dataclass(frozen=True)
 class Contact3:
     """A touch, where and when it happened."""
 
-    t: float            # s, paper time
+    t: float  # s, paper time
     drone: int
-    what: str           # the wall or the other drone touched
-    pos: np.ndarray     # (3,) m, the drone's centre at that time
+    what: str  # the wall or the other drone touched
+    pos: np.ndarray  # (3,) m, the drone's centre at that time
 
 
 @dataclass(frozen=True)
@@ -48,8 +48,8 @@ class Verdict:
     name: str
     wall: str
     passed: bool
-    through: int        # drones through this opening
-    n: int              # drones in the run
+    through: int  # drones through this opening
+    n: int  # drones in the run
 
 
 @dataclass(frozen=True)
@@ -57,19 +57,19 @@ class Replay:
     """A run's frames at the display rate (F frames, N drones or agents)."""
 
     name: str
-    kind: str                        # "physics", "planner", "track" or "live" (a scenario not flown yet)
-    t: np.ndarray                    # (F,) s, paper time
-    pos: np.ndarray | None           # (F, N, 3) m, drone centres (None: planner-only)
-    quat: np.ndarray | None          # (F, N, 4) MuJoCo (w, x, y, z) attitudes (None: level)
-    targets: np.ndarray | None       # (F, N, 3) m, the planner's targets (or the track reference)
-    error: np.ndarray | None         # (F,) formation error (m; the track: tracking error)
-    phase: tuple[str, ...]           # (F,) maneuver phase per frame
+    kind: str  # "physics", "planner", "track" or "live" (a scenario not flown yet)
+    t: np.ndarray  # (F,) s, paper time
+    pos: np.ndarray | None  # (F, N, 3) m, drone centres (None: planner-only)
+    quat: np.ndarray | None  # (F, N, 4) MuJoCo (w, x, y, z) attitudes (None: level)
+    targets: np.ndarray | None  # (F, N, 3) m, the planner's targets (or the track reference)
+    error: np.ndarray | None  # (F,) formation error (m; the track: tracking error)
+    phase: tuple[str, ...]  # (F,) maneuver phase per frame
     leaders: tuple[int, ...]
     edges: tuple[tuple[int, int], ...]  # (i, j): follower i measures neighbour j
     contacts: tuple[Contact3, ...] = ()
     verdicts: tuple[Verdict, ...] = ()
     corridor: scen.Corridor | None = None
-    drone: Path | None = None        # the drone MJCF whose visual geoms draw each drone
+    drone: Path | None = None  # the drone MJCF whose visual geoms draw each drone
 
     @property
     def n(self) -> int:
@@ -100,8 +100,10 @@ def _stride(t: np.ndarray, rate: float = DISPLAY_HZ) -> np.ndarray:
 
 
 def _verdicts(metrics: dict, n: int) -> tuple[Verdict, ...]:
-    return tuple(Verdict(p["name"], p["wall"], bool(p["passed"]), len(p.get("through", ())), n)
-                 for p in metrics.get("passages", ()))
+    return tuple(
+        Verdict(p["name"], p["wall"], bool(p["passed"]), len(p.get("through", ())), n)
+        for p in metrics.get("passages", ())
+    )
 
 
 def _from_physics(sc, log: dict, metrics: dict, name: str) -> Replay:
@@ -116,11 +118,22 @@ def _from_physics(sc, log: dict, metrics: dict, name: str) -> Replay:
         k = int(np.argmin(np.abs(t - ct)))
         what = f"drone {int(other)}" if other >= 0 else "a wall"
         contacts.append(Contact3(float(ct), int(drone), what, pos[k, int(drone)].copy()))
-    return Replay(name=name, kind="physics", t=t[idx], pos=pos[idx], quat=quat[idx],
-                  targets=np.asarray(log["ref_pos"], float)[idx], error=err,
-                  phase=tuple(maneuver_phase(sc, float(s)) for s in t[idx]), leaders=tuple(fm.leaders),
-                  edges=tuple((i, j) for i in fm.followers for j in fm.neighbors[i]), contacts=tuple(contacts),
-                  verdicts=_verdicts(metrics, fm.n), corridor=sc.corridor, drone=Path(sc.drone))
+    return Replay(
+        name=name,
+        kind="physics",
+        t=t[idx],
+        pos=pos[idx],
+        quat=quat[idx],
+        targets=np.asarray(log["ref_pos"], float)[idx],
+        error=err,
+        phase=tuple(maneuver_phase(sc, float(s)) for s in t[idx]),
+        leaders=tuple(fm.leaders),
+        edges=tuple((i, j) for i in fm.followers for j in fm.neighbors[i]),
+        contacts=tuple(contacts),
+        verdicts=_verdicts(metrics, fm.n),
+        corridor=sc.corridor,
+        drone=Path(sc.drone),
+    )
 
 
 def _from_planner(sc, tr: dict, metrics: dict, name: str) -> Replay:
@@ -129,11 +142,20 @@ def _from_planner(sc, tr: dict, metrics: dict, name: str) -> Replay:
     states = np.asarray(tr["states"], float)[idx]
     fm = sc.formation
     targets = sc.length_scale * states[:, :, 0] + [0.0, 0.0, sc.altitude]
-    return Replay(name=name, kind="planner", t=t[idx], pos=None, quat=None, targets=targets,
-                  error=formation_error(fm, states[:, :, :1]),
-                  phase=tuple(maneuver_phase(sc, float(s)) for s in t[idx]), leaders=tuple(fm.leaders),
-                  edges=tuple((i, j) for i in fm.followers for j in fm.neighbors[i]),
-                  verdicts=_verdicts(metrics, fm.n), corridor=sc.corridor)
+    return Replay(
+        name=name,
+        kind="planner",
+        t=t[idx],
+        pos=None,
+        quat=None,
+        targets=targets,
+        error=formation_error(fm, states[:, :, :1]),
+        phase=tuple(maneuver_phase(sc, float(s)) for s in t[idx]),
+        leaders=tuple(fm.leaders),
+        edges=tuple((i, j) for i in fm.followers for j in fm.neighbors[i]),
+        verdicts=_verdicts(metrics, fm.n),
+        corridor=sc.corridor,
+    )
 
 
 def _from_track(log: dict, metrics: dict, name: str) -> Replay:
@@ -143,9 +165,19 @@ def _from_track(log: dict, metrics: dict, name: str) -> Replay:
     ref = np.asarray(log["ref"], float).reshape(len(t), -1, 3)[idx]
     drone = metrics.get("drone")
     path = Path(drone) if drone and Path(drone).is_file() else scen.ASSETS / "quadrotor.xml"
-    return Replay(name=name, kind="track", t=t[idx], pos=pos, quat=None, targets=ref,
-                  error=np.linalg.norm(pos - ref, axis=2).max(axis=1), phase=("tracking",) * len(idx),
-                  leaders=(0,), edges=(), drone=path)
+    return Replay(
+        name=name,
+        kind="track",
+        t=t[idx],
+        pos=pos,
+        quat=None,
+        targets=ref,
+        error=np.linalg.norm(pos - ref, axis=2).max(axis=1),
+        phase=("tracking",) * len(idx),
+        leaders=(0,),
+        edges=(),
+        drone=path,
+    )
 
 
 def load_run(run_dir: str | Path) -> Replay:
@@ -171,8 +203,13 @@ def load_run(run_dir: str | Path) -> Replay:
     except (OSError, ValueError) as exc:
         raise UsageError(f"{run / 'metrics.json'}: cannot be read ({exc}); run it again") from None
     name = str(metrics.get("scenario", run.name))
-    need = {"t", "pos", "ref"} if "ref" in arrays else {"t", "states"} if path == traj_path else \
-        {"t", "pos", "quat", "ref_pos"}
+    need = (
+        {"t", "pos", "ref"}
+        if "ref" in arrays
+        else {"t", "states"}
+        if path == traj_path
+        else {"t", "pos", "quat", "ref_pos"}
+    )
     if need - arrays.keys():
         raise UsageError(f"{path}: missing {', '.join(sorted(need - arrays.keys()))}; not a swarm run log")
     if "ref" in arrays:
@@ -189,8 +226,9 @@ def load_run(run_dir: str | Path) -> Replay:
 def replay_from_result(result) -> Replay:
     """The replay of a :class:`swarm.api.FlightResult` (``.scenario``, ``.log``, ``.metrics``)."""
     log = dict(result.log)
-    log["contacts"] = np.array([[c.t, c.drone, -1 if c.other_drone is None else c.other_drone]
-                                for c in result.contacts], dtype=float).reshape(-1, 3)
+    log["contacts"] = np.array(
+        [[c.t, c.drone, -1 if c.other_drone is None else c.other_drone] for c in result.contacts], dtype=float
+    ).reshape(-1, 3)
     return _from_physics(result.scenario, log, result.metrics, result.scenario.name)
 
 
@@ -201,7 +239,17 @@ def replay_of_scenario(sc) -> Replay:
     fm = sc.formation
     t = np.array([sc.t_start], dtype=float)
     first = sc.length_scale * desired_positions(fm, sc.schedule, t, 0)[0] + [0.0, 0.0, sc.altitude]
-    return Replay(name=sc.name, kind="live", t=t, pos=first.copy(), quat=None, targets=first, error=None,
-                  phase=(maneuver_phase(sc, sc.t_start),), leaders=tuple(fm.leaders),
-                  edges=tuple((i, j) for i in fm.followers for j in fm.neighbors[i]), corridor=sc.corridor,
-                  drone=Path(sc.drone))
+    return Replay(
+        name=sc.name,
+        kind="live",
+        t=t,
+        pos=first.copy(),
+        quat=None,
+        targets=first,
+        error=None,
+        phase=(maneuver_phase(sc, sc.t_start),),
+        leaders=tuple(fm.leaders),
+        edges=tuple((i, j) for i in fm.followers for j in fm.neighbors[i]),
+        corridor=sc.corridor,
+        drone=Path(sc.drone),
+    )

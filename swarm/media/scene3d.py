@@ -39,11 +39,18 @@ def drone_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     free body.
     """
     import mujoco  # the media layer loads MuJoCo only where it draws a drone
+
     model = mujoco.MjModel.from_xml_path(str(path))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    body = next((b for b in range(model.nbody) if model.body_jntnum[b] and
-                 model.jnt_type[model.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE), 1)
+    body = next(
+        (
+            b
+            for b in range(model.nbody)
+            if model.body_jntnum[b] and model.jnt_type[model.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE
+        ),
+        1,
+    )
     world_from_body = np.eye(4)
     world_from_body[:3, :3], world_from_body[:3, 3] = data.xmat[body].reshape(3, 3), data.xpos[body]
     body_from_world = np.linalg.inv(world_from_body)
@@ -128,7 +135,7 @@ class Stage:
         scene.set_up_direction("+z")
         scene.world_axes.visible = False  # the corridor shows the way
         scene.configure_default_lights(cast_shadow=False)  # shadows and the image-based light cost software
-        scene.configure_environment_map(None)              # WebGL most of a frame, and wash out the colours
+        scene.configure_environment_map(None)  # WebGL most of a frame, and wash out the colours
         n = replay.n
         self.colors = np.array([LEADER if i in replay.leaders else FOLLOWER for i in range(n)], np.uint8)
         if replay.corridor is not None:
@@ -139,52 +146,91 @@ class Stage:
         self.drones, (halo_r, ghost_r) = None, (0.45, 0.12)
         if replay.pos is not None:
             from ..world.drone import load_drone  # MuJoCo: only where a drone is drawn
+
             verts, faces = drone_mesh(replay.drone)
             halo_r, ghost_r = halo_radii(load_drone(replay.drone).radius)
             self.drones = scene.add_batched_meshes_simple(
-                "/drones", verts, faces, batched_wxyzs=self._wxyz(0), batched_positions=first,
-                batched_colors=self.colors, lod="off")
+                "/drones",
+                verts,
+                faces,
+                batched_wxyzs=self._wxyz(0),
+                batched_positions=first,
+                batched_colors=self.colors,
+                lod="off",
+            )
             halo = trimesh.creation.icosphere(subdivisions=2, radius=halo_r)
             self.halos = scene.add_batched_meshes_simple(
-                "/drones-halo", halo.vertices, halo.faces, batched_wxyzs=np.tile([1.0, 0, 0, 0], (n, 1)),
-                batched_positions=first, batched_colors=self.colors, opacity=0.6, lod="off", cast_shadow=False,
-                receive_shadow=False)
+                "/drones-halo",
+                halo.vertices,
+                halo.faces,
+                batched_wxyzs=np.tile([1.0, 0, 0, 0], (n, 1)),
+                batched_positions=first,
+                batched_colors=self.colors,
+                opacity=0.6,
+                lod="off",
+                cast_shadow=False,
+                receive_shadow=False,
+            )
         self.ghosts = None
         if replay.targets is not None:
             ball = trimesh.creation.icosphere(subdivisions=1, radius=0.35 if replay.pos is None else ghost_r)
             ghost_colors = self.colors if replay.pos is None else np.tile(np.array(GHOST, np.uint8), (n, 1))
             self.ghosts = scene.add_batched_meshes_simple(
-                "/targets", ball.vertices, ball.faces, batched_wxyzs=np.tile([1.0, 0, 0, 0], (n, 1)),
-                batched_positions=replay.targets[0], batched_colors=ghost_colors,
-                opacity=0.45 if replay.pos is not None else None, lod="off", cast_shadow=False)
+                "/targets",
+                ball.vertices,
+                ball.faces,
+                batched_wxyzs=np.tile([1.0, 0, 0, 0], (n, 1)),
+                batched_positions=replay.targets[0],
+                batched_colors=ghost_colors,
+                opacity=0.45 if replay.pos is not None else None,
+                lod="off",
+                cast_shadow=False,
+            )
         self.graph = None
         if replay.edges:
-            self.graph = scene.add_line_segments("/graph", self._edges(first), colors=EDGE, thickness=2.0,
-                                                 thickness_units="screen")
+            self.graph = scene.add_line_segments(
+                "/graph", self._edges(first), colors=EDGE, thickness=2.0, thickness_units="screen"
+            )
         self.shown_contacts = 0
 
     def _corridor(self, corridor) -> None:
         scene = self.server.scene
         for name, mesh, rgb, opacity in corridor_meshes(corridor):
-            scene.add_mesh_simple(f"/corridor/{name}", mesh.vertices, mesh.faces, color=rgb,
-                                  opacity=None if opacity >= 1 else opacity, side="double", cast_shadow=False)
+            scene.add_mesh_simple(
+                f"/corridor/{name}",
+                mesh.vertices,
+                mesh.faces,
+                color=rgb,
+                opacity=None if opacity >= 1 else opacity,
+                side="double",
+                cast_shadow=False,
+            )
         verdict = {v.name: v for v in self.replay.verdicts}
         for wall in corridor.walls:
             for op in wall.openings:
                 ring = np.column_stack([np.full(4, wall.x - wall.thickness / 2 - 0.02), opening_polygon(op)])
-                scene.add_line_segments(f"/openings/{op.name}/frame", np.stack([ring, np.roll(ring, -1, 0)], 1),
-                                        colors=FRAME, thickness=4.0, thickness_units="screen")
+                scene.add_line_segments(
+                    f"/openings/{op.name}/frame",
+                    np.stack([ring, np.roll(ring, -1, 0)], 1),
+                    colors=FRAME,
+                    thickness=4.0,
+                    thickness_units="screen",
+                )
                 v = verdict.get(op.name)
-                text = op.name if v is None else \
-                    f"{op.name}: {'passed' if v.passed else 'BLOCKED'} ({v.through}/{v.n} through)"
+                text = (
+                    op.name
+                    if v is None
+                    else f"{op.name}: {'passed' if v.passed else 'BLOCKED'} ({v.through}/{v.n} through)"
+                )
                 top = ring[np.argmax(ring[:, 2])] + [0.0, 0.0, 0.4]
                 scene.add_label(f"/openings/{op.name}/label", text, position=top, anchor="bottom-center")
 
     def _paths(self, pos: np.ndarray) -> None:
         segs = np.concatenate([_path_segments(pos[:, i]) for i in range(pos.shape[1])])
         cols = np.concatenate([np.tile(self.colors[i], (len(pos) - 1, 2, 1)) for i in range(pos.shape[1])])
-        self.server.scene.add_line_segments("/trails", segs.astype(np.float32), colors=cols, thickness=1.0,
-                                            thickness_units="screen")
+        self.server.scene.add_line_segments(
+            "/trails", segs.astype(np.float32), colors=cols, thickness=1.0, thickness_units="screen"
+        )
 
     def _wxyz(self, k: int) -> np.ndarray:
         q = self.replay.quat
@@ -197,8 +243,9 @@ class Stage:
     def show(self, k: int) -> None:
         """Pose frame ``k`` of the replay: drones, targets, graph, and the contacts up to its time."""
         r = self.replay
-        self.pose(r.pos[k] if r.pos is not None else None, self._wxyz(k),
-                  r.targets[k] if r.targets is not None else None)
+        self.pose(
+            r.pos[k] if r.pos is not None else None, self._wxyz(k), r.targets[k] if r.targets is not None else None
+        )
         while self.shown_contacts < len(r.contacts) and r.contacts[self.shown_contacts].t <= r.t[k] + 1e-9:
             self.contact(r.contacts[self.shown_contacts])
 
@@ -218,6 +265,10 @@ class Stage:
         """A contact's marker and label, from now on."""
         k = self.shown_contacts
         self.server.scene.add_icosphere(f"/contacts/{k}", radius=0.3, color=CONTACT, position=c.pos, opacity=0.7)
-        self.server.scene.add_label(f"/contacts/{k}/label", f"t = {c.t:.2f} s: drone {c.drone} hit {c.what}",
-                                    position=(0.0, 0.0, 0.4), anchor="bottom-center")
+        self.server.scene.add_label(
+            f"/contacts/{k}/label",
+            f"t = {c.t:.2f} s: drone {c.drone} hit {c.what}",
+            position=(0.0, 0.0, 0.4),
+            anchor="bottom-center",
+        )
         self.shown_contacts += 1

@@ -32,8 +32,8 @@ from .scene3d import Stage
 
 __all__ = ["LiveView", "PAGE_JS", "replay_html", "view_command", "write_replay", "write_result_replay"]
 
-HUD = "/hud"        # the scene node whose text is the heads-up line and whose position the chase camera follows
-FOV = 1.0           # rad, viser's default vertical field of view (about 57 deg)
+HUD = "/hud"  # the scene node whose text is the heads-up line and whose position the chase camera follows
+FOV = 1.0  # rad, viser's default vertical field of view (about 57 deg)
 
 PAGE_JS = (Path(__file__).with_name("view.js")).read_text()
 
@@ -65,8 +65,10 @@ def _presets(r: Replay) -> dict:
     drones = r.drones()
     across = max(float(np.median(np.ptp(drones[..., 1], axis=1))), 2.0)  # the formation's usual width, m
     top = across / (0.8 * 2 * np.tan(FOV / 2)) + 2.0  # that width spans 80 % of the picture's height
-    return {"views": views, "follow": {"chase": [-(extent + 6.0), 0.0, 0.4 * extent + 2.0],
-                                       "top": [0.0, -0.01 * top, top]}}
+    return {
+        "views": views,
+        "follow": {"chase": [-(extent + 6.0), 0.0, 0.4 * extent + 2.0], "top": [0.0, -0.01 * top, top]},
+    }
 
 
 def _hud_position(r: Replay, k: int) -> np.ndarray:
@@ -79,8 +81,9 @@ def _record(server, r: Replay):
     stage = Stage(server, r)
     eye, target = _framing(r.points()[0])
     server.initial_camera.position, server.initial_camera.look_at = tuple(eye), tuple(target)
-    hud = server.scene.add_label(HUD, _hud_text(r, 0, 0), position=_hud_position(r, 0), anchor="bottom-center",
-                                 visible=False)  # the page script shows its text as the heads-up line
+    hud = server.scene.add_label(
+        HUD, _hud_text(r, 0, 0), position=_hud_position(r, 0), anchor="bottom-center", visible=False
+    )  # the page script shows its text as the heads-up line
     serializer = server.get_scene_serializer()
     for k in range(len(r.t)):
         if k:
@@ -94,6 +97,7 @@ def _record(server, r: Replay):
 def replay_html(r: Replay) -> str:
     """The standalone HTML page (one string) of a replay."""
     import viser  # here: importing it costs about 0.5 s of every command's start
+
     with _quiet():  # viser prints a banner on start and a line on stop
         server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
@@ -152,6 +156,7 @@ def _quiet():
 def _free_port(start: int = 8200) -> int:
     """A port on 127.0.0.1 nobody listens on (viser takes the next one itself when it is taken)."""
     import socket
+
     for port in range(start, start + 200):
         with socket.socket() as s:
             try:
@@ -174,6 +179,7 @@ class LiveView:
 
     def __init__(self, replay: Replay, port: int = 8080, speed: float = 1.0, stream=None, scenario=None):
         import viser
+
         if not 0 < port < 65536:
             raise UsageError(f"--view {port}: choose a port in 1..65535")
         if not speed > 0:
@@ -214,6 +220,7 @@ class LiveView:
                 eye, target = self.views[self.camera.value]
                 for client in self.server.get_clients().values():
                     client.camera.position, client.camera.look_at = tuple(eye), tuple(target)
+
         self.layers = {}  # label: its checkbox
         for label, handle in (("targets", self.stage.ghosts), ("neighbour graph", self.stage.graph)):
             if handle is not None:
@@ -261,6 +268,8 @@ class LiveView:
 
 def _visibility_toggle(handle, box):
     """The callback that shows ``handle`` while ``box`` is ticked."""
+
     def toggle(_event) -> None:
         handle.visible = box.value
+
     return toggle

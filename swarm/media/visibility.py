@@ -23,10 +23,10 @@ class Visibility:
     ``measured[k]``; the bounding box and the camera are recorded in every drawn frame."""
 
     view: str
-    camera: np.ndarray        # (F, 3) m, the camera's position in each drawn frame
-    bbox_inside: np.ndarray   # (F,) bool, the drones' bounding box (PAD beyond their centres) inside the frame
-    measured: np.ndarray      # (M,) indices of the drawn frames measured by segmentation
-    pixels: np.ndarray        # (M, n) pixels of each drone's geoms
+    camera: np.ndarray  # (F, 3) m, the camera's position in each drawn frame
+    bbox_inside: np.ndarray  # (F,) bool, the drones' bounding box (PAD beyond their centres) inside the frame
+    measured: np.ndarray  # (M,) indices of the drawn frames measured by segmentation
+    pixels: np.ndarray  # (M, n) pixels of each drone's geoms
     min_pixels: int = MIN_PIXELS
 
     def drone_share(self) -> np.ndarray:
@@ -53,7 +53,11 @@ def visibility_lines(vis: dict, every: int) -> list[str]:
         else:
             worst = np.argsort(share, kind="stable")[:3]
             each = "lowest " + ", ".join(f"d{i} {100 * share[i]:.1f}" for i in worst)
-        lines.append(f"{v.view}: drones visible in {100 * v.share():.1f} % of drone-frames (per drone %: {each}); "
-                     f"bounding box in frame {100 * v.bbox_share():.1f} % of {len(v.bbox_inside)} frames")
-    return lines + [f"(visible: >= {MIN_PIXELS} pixels of the drone's geoms in MuJoCo's segmentation render "
-                    f"of one frame in {every})"]
+        lines.append(
+            f"{v.view}: drones visible in {100 * v.share():.1f} % of drone-frames (per drone %: {each}); "
+            f"bounding box in frame {100 * v.bbox_share():.1f} % of {len(v.bbox_inside)} frames"
+        )
+    return lines + [
+        f"(visible: >= {MIN_PIXELS} pixels of the drone's geoms in MuJoCo's segmentation render "
+        f"of one frame in {every})"
+    ]

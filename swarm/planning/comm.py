@@ -33,22 +33,23 @@ class CommChannel:
         initial: (n, size) the packets exchanged at the start.
     """
 
-    def __init__(self, W: np.ndarray, nl: int, packet_loss: float, delay: int, rng: np.random.Generator,
-                 initial: np.ndarray):
+    def __init__(
+        self, W: np.ndarray, nl: int, packet_loss: float, delay: int, rng: np.random.Generator, initial: np.ndarray
+    ):
         W = np.asarray(W, dtype=float)
         nf = W.shape[0]
         own = np.zeros_like(W, dtype=bool)
         own[np.arange(nf), nl + np.arange(nf)] = True
-        self.dst, self.src = np.nonzero((W != 0) & ~own)   # link e: follower dst[e] receives agent src[e]
+        self.dst, self.src = np.nonzero((W != 0) & ~own)  # link e: follower dst[e] receives agent src[e]
         self.w = W[self.dst, self.src]
         self.nf, self.p, self.delay, self.rng = nf, float(packet_loss), int(delay), rng
         initial = np.asarray(initial, dtype=float)
-        self.held = initial[self.src].copy()                 # (E, size) what each link's receiver holds
+        self.held = initial[self.src].copy()  # (E, size) what each link's receiver holds
         self.ring = np.repeat(initial[None], self.delay + 1, axis=0)  # packets in flight, by send step
-        self.sent_step = np.zeros(len(self.src), dtype=np.int64)      # send step of each held packet
+        self.sent_step = np.zeros(len(self.src), dtype=np.int64)  # send step of each held packet
         self.k = 0
         self.sent = self.lost = 0
-        self.max_age = 0                                     # steps, oldest value a follower used
+        self.max_age = 0  # steps, oldest value a follower used
 
     @property
     def links(self) -> int:
@@ -59,7 +60,7 @@ class CommChannel:
         sum_j w_ij e_ij (nf, size) to hold over the step."""
         k, d = self.k, self.delay
         self.ring[k % (d + 1)] = packets
-        if k >= d:                                           # the packets sent at step k - d arrive
+        if k >= d:  # the packets sent at step k - d arrive
             got = self.rng.random(self.links) >= self.p if self.p > 0 else np.ones(self.links, dtype=bool)
             self.held[got] = self.ring[(k - d) % (d + 1)][self.src[got]]
             self.sent_step[got] = k - d
@@ -75,5 +76,10 @@ class CommChannel:
 
     def stats(self) -> dict:
         """What the channel did: links, packets sent and lost over them, the oldest value used (steps)."""
-        return {"links": self.links, "packets": self.sent, "lost": self.lost,
-                "lost_fraction": self.lost / self.sent if self.sent else 0.0, "max_age_steps": self.max_age}
+        return {
+            "links": self.links,
+            "packets": self.sent,
+            "lost": self.lost,
+            "lost_fraction": self.lost / self.sent if self.sent else 0.0,
+            "max_age_steps": self.max_age,
+        }

@@ -38,8 +38,18 @@ from scipy.linalg import expm
 
 from ..errors import SwarmError
 
-__all__ = ["Integrator", "Gains", "GainError", "design_gains", "companion_beta", "gamma_u",
-           "leader_closed_loop", "leader_transient_sup", "c2_measured", "C2_MARGIN"]
+__all__ = [
+    "Integrator",
+    "Gains",
+    "GainError",
+    "design_gains",
+    "companion_beta",
+    "gamma_u",
+    "leader_closed_loop",
+    "leader_transient_sup",
+    "c2_measured",
+    "C2_MARGIN",
+]
 
 C2_MARGIN = 1.5  # c2 = C2_MARGIN n_l sigma sup||u_l|| (measured); the proof needs a factor >= 1
 
@@ -84,13 +94,17 @@ class Integrator:
         if self.m < 1:
             raise GainError(f"dynamics order m must be >= 1, got {self.m}", "dynamics.order")
         if self.C.ndim != 2 or self.C.shape[1] != 3 * self.m:
-            raise GainError(f"output matrix C must have 3m = {3 * self.m} columns, got shape {self.C.shape}",
-                            "dynamics.C")
+            raise GainError(
+                f"output matrix C must have 3m = {3 * self.m} columns, got shape {self.C.shape}", "dynamics.C"
+            )
         obs = np.vstack([self.C @ np.linalg.matrix_power(self.A, k) for k in range(self.m)])
         if np.linalg.matrix_rank(obs) < 3 * self.m:
-            raise GainError("(A, C) is not observable: the output must see the position of every axis "
-                            "(e.g. C = [1 0 ... 0] (x) I_3); the observer LMI A^T H + HA - 2C^T C < 0 "
-                            "is infeasible", "dynamics.C")
+            raise GainError(
+                "(A, C) is not observable: the output must see the position of every axis "
+                "(e.g. C = [1 0 ... 0] (x) I_3); the observer LMI A^T H + HA - 2C^T C < 0 "
+                "is infeasible",
+                "dynamics.C",
+            )
 
 
 def companion_beta(poles) -> np.ndarray:
@@ -114,21 +128,30 @@ def companion(beta: np.ndarray) -> np.ndarray:
 class Gains:
     """Controller gains and their certificates."""
 
-    beta: np.ndarray          # (m,)
-    L: np.ndarray             # (3m, q)  observer gain, L = -H^-1 C^T
-    K: np.ndarray             # (3, 3m)  coupling gain, K = -B^T P^-1
-    H: np.ndarray             # (3m, 3m)
-    P: np.ndarray             # (3m, 3m)
+    beta: np.ndarray  # (m,)
+    L: np.ndarray  # (3m, q)  observer gain, L = -H^-1 C^T
+    K: np.ndarray  # (3, 3m)  coupling gain, K = -B^T P^-1
+    H: np.ndarray  # (3m, 3m)
+    P: np.ndarray  # (3m, 3m)
     c1: float
     c2: float
-    gamma_u: float            # bound on the leaders' inputs (Appendix, eq. up)
+    gamma_u: float  # bound on the leaders' inputs (Appendix, eq. up)
     margins: dict = field(default_factory=dict)  # LMI name -> max eigenvalue (must be < 0)
     details: dict = field(default_factory=dict)  # psi, cond_M, zeta, gamma_m, sigma, ...
 
     def as_dict(self) -> dict:
-        return {"beta": self.beta.tolist(), "L": self.L.tolist(), "K": self.K.tolist(),
-                "H": self.H.tolist(), "P": self.P.tolist(), "c1": self.c1, "c2": self.c2,
-                "gamma_u": self.gamma_u, "lmi_max_eig": dict(self.margins), **self.details}
+        return {
+            "beta": self.beta.tolist(),
+            "L": self.L.tolist(),
+            "K": self.K.tolist(),
+            "H": self.H.tolist(),
+            "P": self.P.tolist(),
+            "c1": self.c1,
+            "c2": self.c2,
+            "gamma_u": self.gamma_u,
+            "lmi_max_eig": dict(self.margins),
+            **self.details,
+        }
 
 
 def _solve_lmi(a: np.ndarray, rhs: np.ndarray, alpha: float, name: str, eps: float) -> np.ndarray:
@@ -155,11 +178,15 @@ def _solve_lmi(a: np.ndarray, rhs: np.ndarray, alpha: float, name: str, eps: flo
         if type(exc).__name__ != "PanicException":
             raise
         why = next((ln for ln in said[0].splitlines() if "rror" in ln), str(exc)).strip()
-        raise GainError(f"LMI {name}: the solver broke down numerically ({why}); lower the decay rate or "
-                        "the order", "gains.decay") from None
+        raise GainError(
+            f"LMI {name}: the solver broke down numerically ({why}); lower the decay rate or the order", "gains.decay"
+        ) from None
     if prob.status not in ("optimal", "optimal_inaccurate") or x.value is None:
-        raise GainError(f"LMI {name} is infeasible (status {prob.status}); check that (A, C) is "
-                        f"observable and lower the decay rate", "gains.decay")
+        raise GainError(
+            f"LMI {name} is infeasible (status {prob.status}); check that (A, C) is "
+            f"observable and lower the decay rate",
+            "gains.decay",
+        )
     xv = (x.value + x.value.T) / 2
     return xv
 
@@ -192,8 +219,7 @@ def leader_closed_loop(beta, A, L, C) -> np.ndarray:
     return np.vstack([top, bot])
 
 
-def leader_transient_sup(beta, A, L, C, e0: np.ndarray, e_eta0: np.ndarray, duration: float,
-                         dt: float = 0.01) -> float:
+def leader_transient_sup(beta, A, L, C, e0: np.ndarray, e_eta0: np.ndarray, duration: float, dt: float = 0.01) -> float:
     """sup_t max_i ||(beta (x) I3)^T (e_i(t) + e_eta_i(t))||: the part of the leaders' inputs
     (eq. vi2) that is not p*^(m), from the initial errors e0, e_eta0 (n_l, 3m), sampled every
     ``dt`` over ``duration`` by the exact propagator exp(W dt) (eq. ww2)."""
@@ -201,7 +227,7 @@ def leader_transient_sup(beta, A, L, C, e0: np.ndarray, e_eta0: np.ndarray, dura
     if not np.any(z):
         return 0.0
     kb = np.kron(np.asarray(beta)[None, :], np.eye(3))  # (3, 3m)
-    out = np.hstack([kb, kb])                          # u - p*^(m) = out [e; e_eta]
+    out = np.hstack([kb, kb])  # u - p*^(m) = out [e; e_eta]
     step = expm(leader_closed_loop(beta, A, L, C) * dt).T
     best = 0.0
     for _ in range(int(np.ceil(duration / dt)) + 1):
@@ -236,10 +262,21 @@ def gamma_u(beta, A, L, C, zeta: float, gamma_m: float) -> tuple[float, dict]:
     return float(gu), {"psi": float(psi), "cond_M": float(norms), "W_max_real_eig": float(np.max(lam.real))}
 
 
-def design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, *, poles=None,
-                 decay: float = 1.0, zeta: float = 1.0, gamma_m: float = 0.0,
-                 c1: float | None = None, c2: float | None = None, c1_margin: float = 1.2,
-                 lmi_margin: float = 1e-9, law: str = "follower1") -> Gains:
+def design_gains(
+    agent: Integrator,
+    omega_ff: np.ndarray,
+    sigma: np.ndarray,
+    *,
+    poles=None,
+    decay: float = 1.0,
+    zeta: float = 1.0,
+    gamma_m: float = 0.0,
+    c1: float | None = None,
+    c2: float | None = None,
+    c1_margin: float = 1.2,
+    lmi_margin: float = 1e-9,
+    law: str = "follower1",
+) -> Gains:
     """Synthesise beta, H, L, P, K, c1, c2 for the closed loop of Theorem 3.
 
     Args:
@@ -275,9 +312,11 @@ def design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, *, 
     }
     for name, val in margins.items():
         if not val < -lmi_margin:
-            raise GainError(f"LMI {name} < 0 holds only with max eigenvalue {val:.3g} "
-                            f"(required < -{lmi_margin:g}); the solution is not certified; lower the decay rate",
-                            "gains.decay")
+            raise GainError(
+                f"LMI {name} < 0 holds only with max eigenvalue {val:.3g} "
+                f"(required < -{lmi_margin:g}); the solution is not certified; lower the decay rate",
+                "gains.decay",
+            )
     lam_min = float(np.min(np.linalg.eigvalsh(omega_ff.T @ omega_ff)))
     c1_bound = max(1.0, 1.0 / lam_min) if law == "follower1" else 1.0
     c1v = c1_margin * c1_bound if c1 is None else float(c1)
@@ -286,10 +325,16 @@ def design_gains(agent: Integrator, omega_ff: np.ndarray, sigma: np.ndarray, *, 
     sig = float(np.abs(sigma).max(initial=0.0))
     c2_bound = n_l * sig * gu
     c2v = c2_bound if c2 is None else float(c2)
-    details = {"poles": np.asarray(poles).real.tolist(), "decay": decay, "c1_bound": c1_bound,
-               "c2_bound": c2_bound, "sigma": sig, "zeta": zeta, "gamma_m": gamma_m,
-               "lambda_min_OffT_Off": lam_min,
-               "observer_poles": sorted(np.linalg.eigvals(A + L @ C).real.tolist()),
-               **det}
-    return Gains(beta=beta, L=L, K=K, H=H, P=P_, c1=c1v, c2=c2v, gamma_u=gu, margins=margins,
-                 details=details)
+    details = {
+        "poles": np.asarray(poles).real.tolist(),
+        "decay": decay,
+        "c1_bound": c1_bound,
+        "c2_bound": c2_bound,
+        "sigma": sig,
+        "zeta": zeta,
+        "gamma_m": gamma_m,
+        "lambda_min_OffT_Off": lam_min,
+        "observer_poles": sorted(np.linalg.eigvals(A + L @ C).real.tolist()),
+        **det,
+    }
+    return Gains(beta=beta, L=L, K=K, H=H, P=P_, c1=c1v, c2=c2v, gamma_u=gu, margins=margins, details=details)

@@ -32,8 +32,7 @@ import numpy as np
 
 from ..errors import SwarmError
 
-__all__ = ["FormationError", "FollowerMatrix", "follower_matrix", "displacement_weights",
-           "follower_shape"]
+__all__ = ["FormationError", "FollowerMatrix", "follower_matrix", "displacement_weights", "follower_shape"]
 
 _TOL = 1e-9
 
@@ -61,13 +60,14 @@ def displacement_weights(nominal: np.ndarray, i: int, neighbors: Sequence[int]) 
     """
     r = np.asarray(nominal, dtype=float)
     nb = list(neighbors)
-    e = (r[i][:, None] - r[nb].T)  # (d, k): columns e_ij
+    e = r[i][:, None] - r[nb].T  # (d, k): columns e_ij
     basis = _null_space(e)
     if basis.shape[1] == 0:
         raise FormationError(
             f"follower {i}: neighbours {nb} admit no nonzero weight vector (their displacements "
             f"e_ij are linearly independent); add a neighbour, or pick neighbours that are "
-            f"coplanar/colinear with agent {i}")
+            f"coplanar/colinear with agent {i}"
+        )
     ones = np.ones(len(nb))
     w = basis @ (basis.T @ ones)
     if np.linalg.norm(w) < 1e-9:  # every weight vector sums to zero: take the first basis vector
@@ -84,16 +84,16 @@ class FollowerMatrix:
     ``omega_ff`` the followers' columns.
     """
 
-    nominal: np.ndarray              # (n, d) nominal configuration r
-    leaders: tuple[int, ...]         # leader indices, increasing
-    followers: tuple[int, ...]       # follower indices, increasing
+    nominal: np.ndarray  # (n, d) nominal configuration r
+    leaders: tuple[int, ...]  # leader indices, increasing
+    followers: tuple[int, ...]  # follower indices, increasing
     neighbors: Mapping[int, tuple[int, ...]]
     weights: Mapping[int, np.ndarray]  # follower -> w_ij over its neighbours
-    omega_f: np.ndarray              # (n_f, n), eq. (zer)
-    omega_fl: np.ndarray             # (n_f, n_l)
-    omega_ff: np.ndarray             # (n_f, n_f)
+    omega_f: np.ndarray  # (n_f, n), eq. (zer)
+    omega_fl: np.ndarray  # (n_f, n_l)
+    omega_ff: np.ndarray  # (n_f, n_f)
     localizable: bool
-    condition: float                 # 2-norm condition number of omega_ff (inf if singular)
+    condition: float  # 2-norm condition number of omega_ff (inf if singular)
     omega_bar: np.ndarray | None = field(default=None)  # (n_f, n), eq. (zero1)
     omega_hat: np.ndarray | None = field(default=None)  # (n_f, n), eq. (zero2)
 
@@ -120,12 +120,16 @@ class FollowerMatrix:
         raise FormationError(
             f"formation is not localizable: Omega_ff is singular (condition {self.condition:.3g}); "
             f"followers {bad} are left undetermined by the leaders; give them neighbours that "
-            f"tie them to the leaders, or add leaders")
+            f"tie them to the leaders, or add leaders"
+        )
 
 
-def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
-                    leaders: Sequence[int],
-                    weights: Mapping[int, Sequence[float]] | None = None) -> FollowerMatrix:
+def follower_matrix(
+    nominal: np.ndarray,
+    neighbors: Mapping[int, Sequence[int]],
+    leaders: Sequence[int],
+    weights: Mapping[int, Sequence[float]] | None = None,
+) -> FollowerMatrix:
     """Build the follower matrix of the nominal formation ``(G, r)``.
 
     Args:
@@ -142,8 +146,7 @@ def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
     """
     r = np.asarray(nominal, dtype=float)
     if r.ndim != 2 or r.shape[1] not in (2, 3) or r.shape[0] < 2:
-        raise FormationError(f"nominal formation must be an (n, 2) or (n, 3) array with n >= 2, got shape "
-                             f"{r.shape}")
+        raise FormationError(f"nominal formation must be an (n, 2) or (n, 3) array with n >= 2, got shape {r.shape}")
     if not np.all(np.isfinite(r)):
         raise FormationError("nominal formation has non-finite coordinates")
     n, d = r.shape
@@ -163,16 +166,18 @@ def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
     if len(lead) != len(list(leaders)):
         raise FormationError(f"leaders: repeated index in {list(leaders)}")
     if len(lead) < d + 1:
-        raise FormationError(f"leaders: {len(lead)} leaders {lead}, but {d + 1} are needed in {d}-D "
-                             f"(Remark 2); add leaders")
+        raise FormationError(
+            f"leaders: {len(lead)} leaders {lead}, but {d + 1} are needed in {d}-D (Remark 2); add leaders"
+        )
     span = np.linalg.matrix_rank(r[lead[1:]] - r[lead[0]], tol=1e-9 * max(1.0, float(np.abs(r).max())))
     if span < d:
-        raise FormationError(f"leaders {lead} do not affinely span R^{d} (they are "
-                             f"{'colinear' if span == 1 else 'coplanar'}); choose leaders that do")
+        raise FormationError(
+            f"leaders {lead} do not affinely span R^{d} (they are "
+            f"{'colinear' if span == 1 else 'coplanar'}); choose leaders that do"
+        )
     follow = [k for k in range(n) if k not in lead]
     if not follow:
-        raise FormationError(f"leaders: every agent is a leader ({lead}); a formation needs at least one "
-                             f"follower")
+        raise FormationError(f"leaders: every agent is a leader ({lead}); a formation needs at least one follower")
     nb_map = {_check_index(k, "neighbors"): v for k, v in neighbors.items()}
     for i in nb_map:
         if i in lead:
@@ -199,8 +204,10 @@ def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
                 raise FormationError(f"weights of follower {i}: expected {len(nbr)} values, got {w.shape}")
             resid = np.linalg.norm((r[i][:, None] - r[list(nbr)].T) @ w)
             if not np.any(w != 0) or resid > 1e-6 * max(1.0, np.abs(w).sum() * np.abs(r).max()):
-                raise FormationError(f"weights of follower {i} violate the displacement constraint "
-                                     f"sum_j w_ij e_ij = 0 (residual {resid:.3g})")
+                raise FormationError(
+                    f"weights of follower {i} violate the displacement constraint "
+                    f"sum_j w_ij e_ij = 0 (residual {resid:.3g})"
+                )
         else:
             w = displacement_weights(r, i, nbr)
         w_all[i] = w
@@ -217,10 +224,20 @@ def follower_matrix(nominal: np.ndarray, neighbors: Mapping[int, Sequence[int]],
         bar = np.linalg.solve(omega_ff, omega_f)
         bar[:, follow] = np.eye(len(follow))  # exact identity block (eq. zero1)
         hat = omega_ff.T @ omega_f
-    return FollowerMatrix(nominal=r, leaders=tuple(lead), followers=tuple(follow),
-                          neighbors=nb_clean, weights=w_all, omega_f=omega_f, omega_fl=omega_fl,
-                          omega_ff=omega_ff, localizable=localizable, condition=cond,
-                          omega_bar=bar, omega_hat=hat)
+    return FollowerMatrix(
+        nominal=r,
+        leaders=tuple(lead),
+        followers=tuple(follow),
+        neighbors=nb_clean,
+        weights=w_all,
+        omega_f=omega_f,
+        omega_fl=omega_fl,
+        omega_ff=omega_ff,
+        localizable=localizable,
+        condition=cond,
+        omega_bar=bar,
+        omega_hat=hat,
+    )
 
 
 def follower_shape(fm: FollowerMatrix, g_l: np.ndarray) -> np.ndarray:

@@ -66,9 +66,9 @@ class FusedRK4:
         I = np.eye(N)
         M2 = M @ M
         M3 = M2 @ M
-        self.Phi = np.ascontiguousarray(I + h * M + h ** 2 / 2 * M2 + h ** 3 / 6 * M3 + h ** 4 / 24 * M3 @ M)
-        G1 = h / 6 * (I + h * M + h ** 2 / 2 * M2 + h ** 3 / 4 * M3)
-        G2 = h / 6 * (4 * I + 2 * h * M + h ** 2 / 2 * M2)
+        self.Phi = np.ascontiguousarray(I + h * M + h**2 / 2 * M2 + h**3 / 6 * M3 + h**4 / 24 * M3 @ M)
+        G1 = h / 6 * (I + h * M + h**2 / 2 * M2 + h**3 / 4 * M3)
+        G2 = h / 6 * (4 * I + 2 * h * M + h**2 / 2 * M2)
         G3 = h / 6 * I
         gk = np.hstack([G1 @ F, G2 @ F, G3 @ F, (G1 + G2 + G3) @ G])  # [rho_1 rho_2 rho_3 nu] -> G_k
         self.implicit = pl._implicit
@@ -84,58 +84,82 @@ class FusedRK4:
         self.Us, self.Ur, self.Ug = Us, Ur, Ug
         self.N, self.S = N, S
         self._last: tuple[np.ndarray, int] | None = None
-        self._z = np.zeros(N + 4 * S)           # explicit: [s; sigma_1..4]
-        self._sigma = np.zeros(S)               # implicit: the held sigma (warm start of the next step)
+        self._z = np.zeros(N + 4 * S)  # explicit: [s; sigma_1..4]
+        self._sigma = np.zeros(S)  # implicit: the held sigma (warm start of the next step)
         self._y, self._a = np.zeros(N), np.zeros(S)
         self._buf = (np.zeros(N), np.zeros(N))
 
     def _init_explicit(self, M, M2, Ks, E, F, G, gk, G1, I, h):
-        lam = np.hstack([G1 @ E, h / 6 * (2 * I + h * M + h ** 2 / 2 * M2) @ E, h / 6 * (2 * I + h * M) @ E,
-                         h / 6 * E])
+        lam = np.hstack([G1 @ E, h / 6 * (2 * I + h * M + h**2 / 2 * M2) @ E, h / 6 * (2 * I + h * M) @ E, h / 6 * E])
         # s+ = [Phi | Lam] [s; sigma_1..4] + exogenous
         self.Big = np.ascontiguousarray(np.hstack([self.Phi, lam]))
         KM, KM2 = Ks @ M, Ks @ M2
-        self.Tb = np.ascontiguousarray(np.vstack([Ks, Ks + h / 2 * KM, Ks + h / 2 * KM + h ** 2 / 4 * KM2,
-                                                  Ks + h * KM + h ** 2 / 2 * KM2 + h ** 3 / 4 * KM2 @ M]))
+        self.Tb = np.ascontiguousarray(
+            np.vstack(
+                [
+                    Ks,
+                    Ks + h / 2 * KM,
+                    Ks + h / 2 * KM + h**2 / 4 * KM2,
+                    Ks + h * KM + h**2 / 2 * KM2 + h**3 / 4 * KM2 @ M,
+                ]
+            )
+        )
         KE, KME, KM2E = Ks @ E, KM @ E, KM2 @ E
         self.C21 = h / 2 * KE
-        self.C31, self.C32 = h ** 2 / 4 * KME, h / 2 * KE
-        self.C41, self.C42, self.C43 = h ** 3 / 4 * KM2E, h ** 2 / 2 * KME, h * KE
+        self.C31, self.C32 = h**2 / 4 * KME, h / 2 * KE
+        self.C41, self.C42, self.C43 = h**3 / 4 * KM2E, h**2 / 2 * KME, h * KE
         # the chunk's exogenous inputs [rho_1 rho_2 rho_3 nu] map to [G_k | x2 | x3 | x4] by one
         # matrix: x2..x4 are the exogenous parts of the stage sgn arguments a2 = .. + h/2 K g1,
         # a3 = .. + h^2/4 KM g1 + h/2 K g2, a4 = .. + h^3/4 KM^2 g1 + (h^2/2 KM + h K) g2
         S = Ks.shape[0]
         zF = np.zeros((S, F.shape[1]))
         x2 = np.hstack([h / 2 * Ks @ F, zF, zF, h / 2 * Ks @ G])
-        x3 = np.hstack([h ** 2 / 4 * KM @ F, h / 2 * Ks @ F, zF, h ** 2 / 4 * KM @ G + h / 2 * Ks @ G])
-        a4g2 = h ** 2 / 2 * KM + h * Ks
-        x4 = np.hstack([h ** 3 / 4 * KM2 @ F, a4g2 @ F, zF, h ** 3 / 4 * KM2 @ G + a4g2 @ G])
+        x3 = np.hstack([h**2 / 4 * KM @ F, h / 2 * Ks @ F, zF, h**2 / 4 * KM @ G + h / 2 * Ks @ G])
+        a4g2 = h**2 / 2 * KM + h * Ks
+        x4 = np.hstack([h**3 / 4 * KM2 @ F, a4g2 @ F, zF, h**3 / 4 * KM2 @ G + a4g2 @ G])
         self._exo = np.ascontiguousarray(np.vstack([gk, x2, x3, x4]).T)
 
     def precompute(self, rho: np.ndarray, noise: np.ndarray) -> None:
         """Exogenous contributions for a chunk: rho (2c+1, nl, 3) at half steps, noise (c, n, q)."""
         c = noise.shape[0]
         r = rho.reshape(rho.shape[0], -1)
-        inputs = np.hstack([r[0:2 * c:2], r[1:2 * c:2], r[2:2 * c + 1:2], noise.reshape(c, -1)])
+        inputs = np.hstack([r[0 : 2 * c : 2], r[1 : 2 * c : 2], r[2 : 2 * c + 1 : 2], noise.reshape(c, -1)])
         out = inputs @ self._exo  # one product: rows contiguous
         N, S = self.N, self.S
         self.Gk = out[:, :N]
         if not self.implicit:
-            self.x2, self.x3, self.x4 = out[:, N:N + S], out[:, N + S:N + 2 * S], out[:, N + 2 * S:]
-        self.r1 = r[0:2 * c:2]
+            self.x2, self.x3, self.x4 = out[:, N : N + S], out[:, N + S : N + 2 * S], out[:, N + 2 * S :]
+        self.r1 = r[0 : 2 * c : 2]
 
     def step(self, s: np.ndarray, j: int) -> np.ndarray:
         out = self._buf[0] if s is not self._buf[0] else self._buf[1]  # ping-pong: s stays valid
         if self.implicit:
-            if not _implicit_step(s, self.Phi, self.Gk[j], self.Ks, self.Ginv, self.Lam, self._sigma, self._y,
-                                  self._a, out):  # some sigma saturates: the exact active set, then the step
+            if not _implicit_step(
+                s, self.Phi, self.Gk[j], self.Ks, self.Ginv, self.Lam, self._sigma, self._y, self._a, out
+            ):  # some sigma saturates: the exact active set, then the step
                 self.pl._count(relay_solve(self.Gam, self._a, self._sigma, x0=self._sigma.copy()))
                 np.add(self._y, self.Lam @ self._sigma, out=out)
         else:
             cfg = self.pl.config
             phi = cfg.boundary_layer if cfg.switching == "boundary" else 0.0
-            _fused_step(s, self.Tb, self.x2[j], self.x3[j], self.x4[j], self.C21, self.C31, self.C32, self.C41,
-                        self.C42, self.C43, self.Big, self.Gk[j], phi, self._z, out)
+            _fused_step(
+                s,
+                self.Tb,
+                self.x2[j],
+                self.x3[j],
+                self.x4[j],
+                self.C21,
+                self.C31,
+                self.C32,
+                self.C41,
+                self.C42,
+                self.C43,
+                self.Big,
+                self.Gk[j],
+                phi,
+                self._z,
+                out,
+            )
         self._last = (s, j)  # the step's sigma stays in self._sigma / self._z until the next step
         return out
 
@@ -143,14 +167,14 @@ class FusedRK4:
         """The last step's switching value (nf, 3): the held sigma, or the first stage's sgn."""
         if self._last is None:
             return np.zeros((self.pl.nf, 3))
-        s = self._sigma if self.implicit else self._z[self.N:self.N + self.S]
+        s = self._sigma if self.implicit else self._z[self.N : self.N + self.S]
         return s.reshape(self.pl.nf, 3).copy()
 
     def last_input(self) -> np.ndarray:
         if self._last is None:
             return np.zeros((self.pl.n, 3))
         s, j = self._last
-        sigma = self._sigma if self.implicit else self._z[self.N:self.N + self.S]
+        sigma = self._sigma if self.implicit else self._z[self.N : self.N + self.S]
         return _input(self.Us, s, self.Ur, self.r1[j], self.Ug, sigma).reshape(self.pl.n, 3)
 
 
@@ -196,14 +220,14 @@ def _fused_step(s, Tb, x2, x3, x4, C21, C31, C32, C41, C42, C43, Big, Gk, phi, z
     for r in range(n):
         z[r] = s[r]
     b = np.dot(Tb, s)
-    s1 = z[n:n + S]
-    s2 = z[n + S:n + 2 * S]
-    s3 = z[n + 2 * S:n + 3 * S]
-    s4 = z[n + 3 * S:n + 4 * S]
+    s1 = z[n : n + S]
+    s2 = z[n + S : n + 2 * S]
+    s3 = z[n + 2 * S : n + 3 * S]
+    s4 = z[n + 3 * S : n + 4 * S]
     _sgn_into(b[:S], phi, s1)
-    _sgn_into(b[S:2 * S] + x2 + np.dot(C21, s1), phi, s2)
-    _sgn_into(b[2 * S:3 * S] + x3 + np.dot(C31, s1) + np.dot(C32, s2), phi, s3)
-    _sgn_into(b[3 * S:] + x4 + np.dot(C41, s1) + np.dot(C42, s2) + np.dot(C43, s3), phi, s4)
+    _sgn_into(b[S : 2 * S] + x2 + np.dot(C21, s1), phi, s2)
+    _sgn_into(b[2 * S : 3 * S] + x3 + np.dot(C31, s1) + np.dot(C32, s2), phi, s3)
+    _sgn_into(b[3 * S :] + x4 + np.dot(C41, s1) + np.dot(C42, s2) + np.dot(C43, s3), phi, s4)
     d = np.dot(Big, z)
     for r in range(out.size):
         out[r] = d[r] + Gk[r]

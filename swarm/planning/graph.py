@@ -45,11 +45,11 @@ from .formation import FormationError
 
 __all__ = ["FormationGraph", "formation_graph", "omega_ff_condition", "MAX_CONDITION", "METHODS"]
 
-MAX_CONDITION = 1e10   # kappa_1(Omega_ff) above which a formation is refused as not localizable
+MAX_CONDITION = 1e10  # kappa_1(Omega_ff) above which a formation is refused as not localizable
 METHODS = ("delaunay", "knn")
-_TOL = 1e-9            # relative to the cloud's extent
-_ZERO = 1e-12         # weights this small against a follower's largest are dropped with their edge
-_DENSE_UP_TO = 200     # followers: kappa_1 computed exactly (dense) up to here, estimated above
+_TOL = 1e-9  # relative to the cloud's extent
+_ZERO = 1e-12  # weights this small against a follower's largest are dropped with their edge
+_DENSE_UP_TO = 200  # followers: kappa_1 computed exactly (dense) up to here, estimated above
 
 
 @dataclass(frozen=True)
@@ -61,14 +61,14 @@ class FormationGraph:
     columns in agent order (eq. zer): row i holds ``sum_j w_ij`` at i and ``-w_ij`` at j.
     """
 
-    nominal: np.ndarray                      # (n, d) nominal positions r
-    leaders: tuple[int, ...]                 # increasing
-    followers: tuple[int, ...]               # increasing
-    neighbors: dict[int, tuple[int, ...]]    # follower -> N_i
-    weights: dict[int, np.ndarray]           # follower -> w_ij over N_i, summing to one
-    omega_f: sp.csr_matrix                   # (n_f, n)
-    condition: float                         # kappa_1(Omega_ff), estimated
-    nonnegative: int                         # followers whose weights are all >= 0
+    nominal: np.ndarray  # (n, d) nominal positions r
+    leaders: tuple[int, ...]  # increasing
+    followers: tuple[int, ...]  # increasing
+    neighbors: dict[int, tuple[int, ...]]  # follower -> N_i
+    weights: dict[int, np.ndarray]  # follower -> w_ij over N_i, summing to one
+    omega_f: sp.csr_matrix  # (n_f, n)
+    condition: float  # kappa_1(Omega_ff), estimated
+    nonnegative: int  # followers whose weights are all >= 0
 
     @property
     def omega_ff(self) -> sp.csr_matrix:
@@ -83,12 +83,15 @@ class FormationGraph:
 
     def tables(self) -> tuple[dict[str, list[int]], dict[str, list[float]]]:
         """The ``[formation] neighbors`` and ``weights`` tables of a scenario file."""
-        return ({str(i): [int(j) for j in nb] for i, nb in self.neighbors.items()},
-                {str(i): [float(f"{x:.12g}") for x in self.weights[i]] for i in self.neighbors})
+        return (
+            {str(i): [int(j) for j in nb] for i, nb in self.neighbors.items()},
+            {str(i): [float(f"{x:.12g}") for x in self.weights[i]] for i in self.neighbors},
+        )
 
 
-def formation_graph(nominal: np.ndarray, leaders: Sequence[int], method: str = "delaunay",
-                    k: int | None = None) -> FormationGraph:
+def formation_graph(
+    nominal: np.ndarray, leaders: Sequence[int], method: str = "delaunay", k: int | None = None
+) -> FormationGraph:
     """Neighbour sets, weights and the localizability check of the nominal formation.
 
     Args:
@@ -131,10 +134,18 @@ def formation_graph(nominal: np.ndarray, leaders: Sequence[int], method: str = "
         raise FormationError(
             f"formation is not localizable: Omega_ff of the {method} graph is "
             f"{'singular' if not cond < 1e14 else f'ill-conditioned (kappa_1 {cond:.3g})'}; "
-            f"make the followers on the cloud's hull leaders, or add leaders")
-    return FormationGraph(nominal=r, leaders=tuple(int(x) for x in lead), followers=tuple(int(x) for x in follow),
-                          neighbors=neighbors, weights=weights, omega_f=omega_f, condition=cond,
-                          nonnegative=nonneg)
+            f"make the followers on the cloud's hull leaders, or add leaders"
+        )
+    return FormationGraph(
+        nominal=r,
+        leaders=tuple(int(x) for x in lead),
+        followers=tuple(int(x) for x in follow),
+        neighbors=neighbors,
+        weights=weights,
+        omega_f=omega_f,
+        condition=cond,
+        nonnegative=nonneg,
+    )
 
 
 def _checked(nominal: np.ndarray, leaders: Sequence[int]) -> tuple[np.ndarray, list[int]]:
@@ -159,8 +170,10 @@ def _checked(nominal: np.ndarray, leaders: Sequence[int]) -> tuple[np.ndarray, l
         raise FormationError("leaders: every agent is a leader; a formation needs at least one follower")
     span = np.linalg.matrix_rank(r[lead[1:]] - r[lead[0]], tol=_TOL * scale)
     if span < d:
-        raise FormationError(f"leaders: {lead[:8]}{'...' if len(lead) > 8 else ''} do not affinely span R^{d} "
-                             f"({'colinear' if span <= 1 else 'coplanar'}); choose leaders that do")
+        raise FormationError(
+            f"leaders: {lead[:8]}{'...' if len(lead) > 8 else ''} do not affinely span R^{d} "
+            f"({'colinear' if span <= 1 else 'coplanar'}); choose leaders that do"
+        )
     return r, lead
 
 
@@ -171,7 +184,7 @@ def _delaunay_neighbors(r: np.ndarray) -> list[np.ndarray]:
     except QhullError:  # pragma: no cover - _checked's spanning leaders make the cloud full-dimensional
         raise FormationError("nominal: the cloud has no Delaunay triangulation (it is degenerate)") from None
     indptr, idx = tri.vertex_neighbor_vertices
-    return [np.sort(idx[indptr[i]:indptr[i + 1]]) for i in range(len(r))]
+    return [np.sort(idx[indptr[i] : indptr[i + 1]]) for i in range(len(r))]
 
 
 def _knn_neighbors(r: np.ndarray, k: int) -> list[np.ndarray]:
@@ -203,20 +216,22 @@ def _spanning(r: np.ndarray, tree: cKDTree, i: int, nb: np.ndarray, scale: float
 def _weights(r: np.ndarray, i: int, nb: np.ndarray, scale: float) -> np.ndarray:
     """w (k,) with E_i w = 0 and sum w = 1 (module doc): non-negative where r_i is in the
     neighbours' hull, else the least-norm solution; FormationError if there is none."""
-    e = (r[i] - r[nb]).T / scale                          # (d, k) columns e_ij
+    e = (r[i] - r[nb]).T / scale  # (d, k) columns e_ij
     a = np.vstack([e, np.ones(len(nb))])
     b = np.zeros(len(a))
     b[-1] = 1.0
     w_mn = np.linalg.lstsq(a, b, rcond=None)[0]
     if np.linalg.norm(a @ w_mn - b) > 1e-8:
-        raise FormationError(f"neighbors: follower {i} is outside the affine hull of its neighbours "
-                             f"{nb.tolist()[:8]}: no weights satisfy eq. (root); give it neighbours around it")
+        raise FormationError(
+            f"neighbors: follower {i} is outside the affine hull of its neighbours "
+            f"{nb.tolist()[:8]}: no weights satisfy eq. (root); give it neighbours around it"
+        )
     if w_mn.min() >= 0:
         return w_mn
     w_pos, res = nnls(a, b)
-    if res > 1e-10:                                       # r_i outside its neighbours' hull: signed weights
+    if res > 1e-10:  # r_i outside its neighbours' hull: signed weights
         return w_mn
-    neg = w_mn < 0                                        # w_pos + s (w_mn - w_pos) >= 0 up to s_max < 1
+    neg = w_mn < 0  # w_pos + s (w_mn - w_pos) >= 0 up to s_max < 1
     s_max = float(np.min(w_pos[neg] / (w_pos[neg] - w_mn[neg])))
     w = w_pos + 0.5 * s_max * (w_mn - w_pos)
     return np.clip(w, 0.0, None) / np.clip(w, 0.0, None).sum()
@@ -234,7 +249,7 @@ def omega_ff_condition(omega_ff: np.ndarray | sp.spmatrix) -> float:
         return c if np.isfinite(c) else float("inf")
     try:
         lu = splu(omega_ff)
-    except RuntimeError:                                  # "Factor is exactly singular"
+    except RuntimeError:  # "Factor is exactly singular"
         return float("inf")
     if np.abs(lu.U.diagonal()).min() == 0:
         return float("inf")

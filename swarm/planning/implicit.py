@@ -41,9 +41,16 @@ class SigmaResponse:
         reach = reach.tocsc()  # column a: the followers that follower a's sigma reaches
         colour = greedy_colouring((reach.T @ reach) > 0)
         # each follower's state indices: X, eta and (followerr) its edges' relative observers
-        own = [np.concatenate([np.arange(m3) + (nl + a) * m3, np.arange(m3) + pl.n * m3 + (nl + a) * m3,
-                               *[2 * pl.n * m3 + e * m3 + np.arange(m3)
-                                 for e in np.flatnonzero(pl.edges[:, 0] == nl + a)]]) for a in range(nf)]
+        own = [
+            np.concatenate(
+                [
+                    np.arange(m3) + (nl + a) * m3,
+                    np.arange(m3) + pl.n * m3 + (nl + a) * m3,
+                    *[2 * pl.n * m3 + e * m3 + np.arange(m3) for e in np.flatnonzero(pl.edges[:, 0] == nl + a)],
+                ]
+            )
+            for a in range(nf)
+        ]
         z_r, z_n = np.zeros((3, nl, 3)), np.zeros((pl.n, pl.agent.C.shape[0]))
         lam_r: list[np.ndarray] = []
         lam_c: list[np.ndarray] = []
@@ -61,7 +68,7 @@ class SigmaResponse:
                 seen_s, seen_v = np.zeros(N, bool), np.zeros(3 * nf, bool)
                 for a in members:
                     col = 3 * a + k
-                    hit = reach.indices[reach.indptr[a]:reach.indptr[a + 1]]
+                    hit = reach.indices[reach.indptr[a] : reach.indptr[a + 1]]
                     rows = np.concatenate([own[b] for b in hit])
                     vrows = (3 * hit[:, None] + np.arange(3)).ravel()
                     seen_s[rows], seen_v[vrows] = True, True
@@ -71,8 +78,9 @@ class SigmaResponse:
                         c_.append(np.full(nz.size, col))
                         v_.append(vals[nz])
                 if np.any(ds[~seen_s]) or np.any(dv[~seen_v]):  # pragma: no cover - a structure bug
-                    raise RuntimeError("implicit switching: a follower's sigma moved states outside its "
-                                       "coupling neighbourhood")
+                    raise RuntimeError(
+                        "implicit switching: a follower's sigma moved states outside its coupling neighbourhood"
+                    )
         S = 3 * nf
         self.lam = sp.csr_matrix((_cat(lam_v), (_cat(lam_r).astype(int), _cat(lam_c).astype(int))), shape=(N, S))
         gam = sp.csr_matrix((_cat(gam_v), (_cat(gam_r).astype(int), _cat(gam_c).astype(int))), shape=(S, S))
@@ -90,14 +98,37 @@ class SigmaResponse:
         g, lam = self.gam, self.lam
         out, u, a = np.empty(pl.s.size), np.empty((pl.n, 3)), np.empty(3 * pl.nf)
         sigma = pl.sigma.ravel().copy()
-        if laws.implicit_step_into(pl._loop, pl.s, rho, noise, self.zero, comm[0], comm[1], pl.config.dt, g.indptr,
-                               g.indices, g.data, self.diag, lam.indptr, lam.indices, lam.data, self.tol,
-                               self.max_sweeps, sigma, a, out, u) > 0:
+        if (
+            laws.implicit_step_into(
+                pl._loop,
+                pl.s,
+                rho,
+                noise,
+                self.zero,
+                comm[0],
+                comm[1],
+                pl.config.dt,
+                g.indptr,
+                g.indices,
+                g.data,
+                self.diag,
+                lam.indptr,
+                lam.indices,
+                lam.data,
+                self.tol,
+                self.max_sweeps,
+                sigma,
+                a,
+                out,
+                u,
+            )
+            > 0
+        ):
             pl._count(0)
         else:
             pl._count(relay_solve(g, a, sigma))
             out += lam @ sigma
-            u[pl.nl:] += pl.c2 * sigma.reshape(pl.nf, 3)
+            u[pl.nl :] += pl.c2 * sigma.reshape(pl.nf, 3)
         return out, u, sigma.reshape(pl.nf, 3)
 
 
@@ -107,7 +138,7 @@ def greedy_colouring(conflict) -> np.ndarray:
     n = conflict.shape[0]
     colour = np.full(n, -1)
     for a in range(n):
-        nb = conflict.indices[conflict.indptr[a]:conflict.indptr[a + 1]]
+        nb = conflict.indices[conflict.indptr[a] : conflict.indptr[a + 1]]
         used = set(colour[nb][colour[nb] >= 0].tolist())
         c = 0
         while c in used:

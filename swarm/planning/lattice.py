@@ -33,8 +33,9 @@ def lattice_formation(n: int, spacing: float = 2.0, seed: int = 0):
     # a tetrahedron that contains the box [-half, half]
     c = 2.0 * half
     while True:
-        leaders = np.array([[c[0], 0.0, -c[2] / 3], [-c[0], c[1], -c[2] / 3], [-c[0], -c[1], -c[2] / 3],
-                            [0.0, 0.0, c[2]]])
+        leaders = np.array(
+            [[c[0], 0.0, -c[2] / 3], [-c[0], c[1], -c[2] / 3], [-c[0], -c[1], -c[2] / 3], [0.0, 0.0, c[2]]]
+        )
         if _barycentric(leaders, np.array([[0, 1, 2, 3]]), grid).min() > 0.02:
             break
         c = 1.2 * c

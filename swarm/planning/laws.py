@@ -32,8 +32,19 @@ import numpy as np
 
 from ..compiled import compiled
 
-__all__ = ["LAW_CODES", "HELD", "SIGN", "SATURATED", "Loop", "make_loop", "rhs_into", "rk4_into", "sliding_into",
-           "implicit_step_into", "relay_gauss_seidel"]
+__all__ = [
+    "LAW_CODES",
+    "HELD",
+    "SIGN",
+    "SATURATED",
+    "Loop",
+    "make_loop",
+    "rhs_into",
+    "rk4_into",
+    "sliding_into",
+    "implicit_step_into",
+    "relay_gauss_seidel",
+]
 
 LAW_CODES = {"follower": 0, "follower1": 1, "followerr": 2, "rea": 3}
 HELD, SIGN, SATURATED = 0, 1, 2  # the switching value: given (held over the step), sgn(v), sat(v / phi)
@@ -44,40 +55,57 @@ class Loop(NamedTuple):
 
     n: int
     nl: int
-    law: int                 # LAW_CODES
+    law: int  # LAW_CODES
     c1: float
     c2: float
-    Ct: np.ndarray           # (3m, q) C^T
-    Lt: np.ndarray           # (q, 3m) L^T
-    Kt: np.ndarray           # (3m, 3) K^T
-    Kbt: np.ndarray          # (3m, 3) (beta (x) I3)^T
-    w_ptr: np.ndarray        # CSR of W (nf, n): the follower law's coupling matrix
+    Ct: np.ndarray  # (3m, q) C^T
+    Lt: np.ndarray  # (q, 3m) L^T
+    Kt: np.ndarray  # (3m, 3) K^T
+    Kbt: np.ndarray  # (3m, 3) (beta (x) I3)^T
+    w_ptr: np.ndarray  # CSR of W (nf, n): the follower law's coupling matrix
     w_idx: np.ndarray
     w_val: np.ndarray
-    e_i: np.ndarray          # (E,) followerr: edge e = (i, j), internal indices, sorted by i
+    e_i: np.ndarray  # (E,) followerr: edge e = (i, j), internal indices, sorted by i
     e_j: np.ndarray
-    e_w: np.ndarray          # (E,) the edge's weight -w_ij
-    e_ptr: np.ndarray        # (nf + 1,) follower a's edges are e_ptr[a]:e_ptr[a + 1]
+    e_w: np.ndarray  # (E,) the edge's weight -w_ij
+    e_ptr: np.ndarray  # (nf + 1,) follower a's edges are e_ptr[a]:e_ptr[a + 1]
 
 
 def make_loop(law: str, n: int, nl: int, c1: float, c2: float, Ct, Lt, Kt, Kbt, W, edges, edge_w) -> Loop:
     """``W`` (nf, n) scipy CSR with sorted indices; ``edges`` (E, 2) sorted by follower."""
     c = np.ascontiguousarray
     nf = n - nl
-    e_ptr = np.searchsorted(edges[:, 0], nl + np.arange(nf + 1)).astype(np.int64) if len(edges) else \
-        np.zeros(nf + 1, dtype=np.int64)
-    return Loop(n, nl, LAW_CODES[law], float(c1), float(c2), c(Ct, dtype=float), c(Lt, dtype=float),
-                c(Kt, dtype=float), c(Kbt, dtype=float),
-                W.indptr.astype(np.int64), W.indices.astype(np.int64), c(W.data, dtype=float),
-                c(edges[:, 0], dtype=np.int64), c(edges[:, 1], dtype=np.int64), c(edge_w, dtype=float), e_ptr)
+    e_ptr = (
+        np.searchsorted(edges[:, 0], nl + np.arange(nf + 1)).astype(np.int64)
+        if len(edges)
+        else np.zeros(nf + 1, dtype=np.int64)
+    )
+    return Loop(
+        n,
+        nl,
+        LAW_CODES[law],
+        float(c1),
+        float(c2),
+        c(Ct, dtype=float),
+        c(Lt, dtype=float),
+        c(Kt, dtype=float),
+        c(Kbt, dtype=float),
+        W.indptr.astype(np.int64),
+        W.indices.astype(np.int64),
+        c(W.data, dtype=float),
+        c(edges[:, 0], dtype=np.int64),
+        c(edges[:, 1], dtype=np.int64),
+        c(edge_w, dtype=float),
+        e_ptr,
+    )
 
 
 def _views(P, s):
     m3 = P.Ct.shape[0]
     n3 = P.n * m3
     X = s[:n3].reshape((P.n, m3))
-    eta = s[n3:2 * n3].reshape((P.n, m3))
-    rel = s[2 * n3:].reshape((P.e_i.size if P.law == 2 else 0, m3))
+    eta = s[n3 : 2 * n3].reshape((P.n, m3))
+    rel = s[2 * n3 :].reshape((P.e_i.size if P.law == 2 else 0, m3))
     return X, eta, rel
 
 
@@ -97,14 +125,14 @@ def _couple(P, Z):
 def _sliding(P, X, eta, rel, comm0):
     """v (nf, 3), the argument of sgn; ``comm0`` (nf, 3m) or (0, 3m): corrections of what the
     followers received."""
-    if P.law == 2:                                      # eq. (followerr): sum_e w_e eta_e
+    if P.law == 2:  # eq. (followerr): sum_e w_e eta_e
         nf = P.n - P.nl
         z = np.zeros((nf, rel.shape[1]))
         for a in range(nf):
             for e in range(P.e_ptr[a], P.e_ptr[a + 1]):
                 for k in range(rel.shape[1]):
                     z[a, k] += P.e_w[e] * rel[e, k]
-    else:                                               # eq. (follower), (follower1), (rea)
+    else:  # eq. (follower), (follower1), (rea)
         z = _couple(P, X if P.law == 3 else eta)
         if comm0.shape[0]:
             _add_into(z, comm0, P.nl - P.nl, 1.0)
@@ -156,7 +184,7 @@ def rhs_into(P, s, rho, noise, sigma, mode, phi, comm0, comm1, ds, u, v):
     _add_into(y, noise, zero, 1.0)
     innov = np.dot(eta, P.Ct)
     _add_into(innov, y, zero, -1.0)
-    ul = np.dot(eta[:nl], P.Kbt)                        # eq. (vi2)
+    ul = np.dot(eta[:nl], P.Kbt)  # eq. (vi2)
     _add_into(ul, rho, zero, 1.0)
     vf = _sliding(P, X, eta, rel, comm0)
     for i in range(nl):
@@ -175,7 +203,7 @@ def rhs_into(P, s, rho, noise, sigma, mode, phi, comm0, comm1, ds, u, v):
     _chain(X, u, dX)
     _chain(eta, u, deta)
     _add_into(deta, np.dot(innov, P.Lt), zero, 1.0)
-    if P.law <= 1:                                      # the followers' observers: c1 L W (C eta - y)
+    if P.law <= 1:  # the followers' observers: c1 L W (C eta - y)
         ci = _couple(P, innov)
         if comm1.shape[0]:
             _add_into(ci, comm1, zero, 1.0)
@@ -183,7 +211,7 @@ def rhs_into(P, s, rho, noise, sigma, mode, phi, comm0, comm1, ds, u, v):
             for k in range(ci.shape[1]):
                 ci[a, k] = P.c1 * ci[a, k]
         _add_into(deta, np.dot(ci, P.Lt), nl, 1.0)
-    elif P.law == 2:                                    # one relative-state observer per edge
+    elif P.law == 2:  # one relative-state observer per edge
         du = np.empty((P.e_i.size, 3))
         dy = np.empty((P.e_i.size, y.shape[1]))
         for e in range(P.e_i.size):
@@ -218,8 +246,9 @@ def rk4_into(P, s, rho, noise, sigma, mode, phi, comm0, comm1, h, out, u, v):
         out[r] = s[r] + h / 6 * (k1[r] + 2 * k2[r] + 2 * k3[r] + k4[r])
 
 
-def implicit_step_into(P, s, rho, noise, zero, c0, c1, h, g_ptr, g_idx, g_val, diag, l_ptr, l_idx, l_val, tol,
-                        max_sweeps, sigma, a, out, u):
+def implicit_step_into(
+    P, s, rho, noise, zero, c0, c1, h, g_ptr, g_idx, g_val, diag, l_ptr, l_idx, l_val, tol, max_sweeps, sigma, a, out, u
+):
     """One step of the implicit switching (``swarm.planning.planner``'s module docstring): out =
     s0+, the RK4 step with sigma = 0; a = v(s0+); sigma in Sgn(a + Gam sigma) by Gauss-Seidel from
     the warm start ``sigma``, Gam (S x S) in CSR form with its diagonal ``diag``; where that
@@ -271,6 +300,26 @@ def relay_gauss_seidel(indptr, indices, data, diag, a, sigma, tol, max_sweeps):
     return -1
 
 
-(_views, _couple, _add_into, _sliding, sliding_into, _chain, rhs_into, rk4_into, implicit_step_into,
- relay_gauss_seidel) = compiled(_views, _couple, _add_into, _sliding, sliding_into, _chain, rhs_into, rk4_into,
-                                implicit_step_into, relay_gauss_seidel)
+(
+    _views,
+    _couple,
+    _add_into,
+    _sliding,
+    sliding_into,
+    _chain,
+    rhs_into,
+    rk4_into,
+    implicit_step_into,
+    relay_gauss_seidel,
+) = compiled(
+    _views,
+    _couple,
+    _add_into,
+    _sliding,
+    sliding_into,
+    _chain,
+    rhs_into,
+    rk4_into,
+    implicit_step_into,
+    relay_gauss_seidel,
+)

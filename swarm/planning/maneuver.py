@@ -25,8 +25,17 @@ import numpy as np
 
 from ..errors import SwarmError
 
-__all__ = ["Keyframe", "Schedule", "Broadcast", "leader_targets", "smoothstep", "to_derivatives",
-           "rotation_from_rpy", "rotation_from_axis_angle", "ManeuverError"]
+__all__ = [
+    "Keyframe",
+    "Schedule",
+    "Broadcast",
+    "leader_targets",
+    "smoothstep",
+    "to_derivatives",
+    "rotation_from_rpy",
+    "rotation_from_axis_angle",
+    "ManeuverError",
+]
 
 
 class ManeuverError(SwarmError):
@@ -109,11 +118,11 @@ def _log_so3(rot: np.ndarray) -> tuple[np.ndarray, float]:
 class Keyframe:
     """Maneuver parameters at one key time (the value holds exactly at ``t``)."""
 
-    t: float                   # s
-    scale: float               # a, dimensionless
-    rotation: np.ndarray       # Q, (3, 3) in SO(3)
-    velocity: np.ndarray       # b', (3,) m/s
-    shape: np.ndarray          # g_l, (n_l, 3) leaders' shape, m
+    t: float  # s
+    scale: float  # a, dimensionless
+    rotation: np.ndarray  # Q, (3, 3) in SO(3)
+    velocity: np.ndarray  # b', (3,) m/s
+    shape: np.ndarray  # g_l, (n_l, 3) leaders' shape, m
 
 
 @dataclass(frozen=True)
@@ -214,7 +223,7 @@ class Schedule:
         jet = np.zeros((order + 2, t.size))
         jet[0] = self._s(tau_c)
         for j in range(1, order + 2):
-            jet[j] = np.where(inside, self._sder[j](tau_c) / (h ** j * factorial(j)), 0.0)
+            jet[j] = np.where(inside, self._sder[j](tau_c) / (h**j * factorial(j)), 0.0)
         sint = self._sint(tau_c) * h
         return seg, h, tau, jet, sint
 
@@ -292,7 +301,7 @@ def leader_targets(msg: Broadcast, shape: np.ndarray | None = None) -> np.ndarra
     # (Cauchy products as batched Toeplitz products, time-major), then one rotation per order
     # (cheaper than the Cauchy product of the 3x3 rotation jet)
     gt = np.ascontiguousarray(np.moveaxis(g, 0, 1))  # (T, k1, n, 3)
-    u = msg.axis[:, None, None, :]                   # (T, 1, 1, 3)
+    u = msg.axis[:, None, None, :]  # (T, 1, 1, 3)
     ug = np.empty_like(gt)
     ug[..., 0] = u[..., 1] * gt[..., 2] - u[..., 2] * gt[..., 1]
     ug[..., 1] = u[..., 2] * gt[..., 0] - u[..., 0] * gt[..., 2]
@@ -302,8 +311,9 @@ def leader_targets(msg: Broadcast, shape: np.ndarray | None = None) -> np.ndarra
     one_minus_cos = -msg.cos
     one_minus_cos[0] = 1.0 - msg.cos[0]
     flat = (T, k1, 3 * n)
-    inner = (gt.reshape(flat) + _toeplitz(msg.sin, k1) @ ug.reshape(flat)
-             + _toeplitz(one_minus_cos, k1) @ uug.reshape(flat))
+    inner = (
+        gt.reshape(flat) + _toeplitz(msg.sin, k1) @ ug.reshape(flat) + _toeplitz(one_minus_cos, k1) @ uug.reshape(flat)
+    )
     qg = inner.reshape(T, k1 * n, 3) @ np.swapaxes(msg.q0, 1, 2)  # rows Q_k g
     out = (_toeplitz(msg.scale, k1) @ qg.reshape(flat)).reshape(T, k1, n, 3)
     out += np.moveaxis(msg.translation[:k1], 0, 1)[:, :, None, :]

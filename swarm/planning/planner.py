@@ -65,28 +65,38 @@ from .implicit import SigmaResponse
 from .maneuver import Schedule, to_derivatives
 from .targets import desired_positions, formation_error, formation_error_final  # noqa: F401  (moving callers)
 
-__all__ = ["PlannerConfig", "Planner", "Trajectory", "LAWS", "SWITCHINGS", "check_config", "check_step",
-           "boundary_layer_rule", "comm_rule", "fastest_mode"]
+__all__ = [
+    "PlannerConfig",
+    "Planner",
+    "Trajectory",
+    "LAWS",
+    "SWITCHINGS",
+    "check_config",
+    "check_step",
+    "boundary_layer_rule",
+    "comm_rule",
+    "fastest_mode",
+]
 
 LAWS = ("follower", "follower1", "followerr", "rea")
 SWITCHINGS = ("implicit", "explicit", "boundary")
-_FUSED_MAX = 800    # state size up to which the fused dense RK4 is used
-_RK4_REACH = 2.5    # dt * |fastest closed-loop eigenvalue| allowed (RK4 is stable up to about 2.8)
+_FUSED_MAX = 800  # state size up to which the fused dense RK4 is used
+_RK4_REACH = 2.5  # dt * |fastest closed-loop eigenvalue| allowed (RK4 is stable up to about 2.8)
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    law: str = "follower1"        # one of LAWS
-    dt: float = 1e-3              # s, fixed RK4 step
-    switching: str = "implicit"   # one of SWITCHINGS: discretisation of c2 sgn(v)
-    boundary_layer: float = 0.0   # phi (switching = "boundary"): sgn(v) -> sat(v / phi)
-    noise_sigma: float = 0.0      # std of the measurement noise on y_i (m)
-    chunk: int = 2000             # steps of leader references computed at once
-    fused: bool = True            # small systems: RK4 as a few dense products (same arithmetic)
-    relay_tol: float = 1e-14      # implicit, sparse path: Gauss-Seidel stops when no sigma moves more
-    relay_max_sweeps: int = 50    # implicit, sparse path: sweeps before block principal pivoting takes over
-    packet_loss: float = 0.0      # communication faults (swarm.planning.comm): probability a link loses a packet
-    comm_delay: int = 0           # steps: delay of every packet a follower receives
+    law: str = "follower1"  # one of LAWS
+    dt: float = 1e-3  # s, fixed RK4 step
+    switching: str = "implicit"  # one of SWITCHINGS: discretisation of c2 sgn(v)
+    boundary_layer: float = 0.0  # phi (switching = "boundary"): sgn(v) -> sat(v / phi)
+    noise_sigma: float = 0.0  # std of the measurement noise on y_i (m)
+    chunk: int = 2000  # steps of leader references computed at once
+    fused: bool = True  # small systems: RK4 as a few dense products (same arithmetic)
+    relay_tol: float = 1e-14  # implicit, sparse path: Gauss-Seidel stops when no sigma moves more
+    relay_max_sweeps: int = 50  # implicit, sparse path: sweeps before block principal pivoting takes over
+    packet_loss: float = 0.0  # communication faults (swarm.planning.comm): probability a link loses a packet
+    comm_delay: int = 0  # steps: delay of every packet a follower receives
 
 
 class Trajectory(NamedTuple):
@@ -113,8 +123,10 @@ def comm_rule(law: str, faults: bool) -> str | None:
     """Why communication faults cannot apply to ``law``, or None: followerr's relative outputs are
     sensed, not received, so only the other laws have links to lose or delay."""
     if faults and law == "followerr":
-        return ("communication faults apply to the laws follower, follower1 and rea (followerr's relative "
-                "outputs are sensed, not received)")
+        return (
+            "communication faults apply to the laws follower, follower1 and rea (followerr's relative "
+            "outputs are sensed, not received)"
+        )
     return None
 
 
@@ -139,9 +151,11 @@ def check_step(fm: FollowerMatrix, agent: Integrator, gains: Gains, law: str, dt
     2.5 (RK4 is stable up to about 2.8); :class:`PlannerError` names the longest step that works."""
     rate = fastest_mode(fm, agent, gains, law)
     if dt * rate > _RK4_REACH:
-        raise PlannerError(f"dt = {dt:g} s is too long for this closed loop: its fastest mode is "
-                           f"{rate:.4g} 1/s (c1 = {gains.c1:.4g}) and RK4 needs dt <= {_RK4_REACH / rate:.3g} s; "
-                           f"lower dt (rates.planner_dt) or the decay rate")
+        raise PlannerError(
+            f"dt = {dt:g} s is too long for this closed loop: its fastest mode is "
+            f"{rate:.4g} 1/s (c1 = {gains.c1:.4g}) and RK4 needs dt <= {_RK4_REACH / rate:.3g} s; "
+            f"lower dt (rates.planner_dt) or the decay rate"
+        )
 
 
 def fastest_mode(fm: FollowerMatrix, agent: Integrator, gains: Gains, law: str) -> float:
@@ -181,10 +195,17 @@ class Planner:
     the step is the stage-wise one (the fused matrices know no such input).
     """
 
-    def __init__(self, fm: FollowerMatrix, agent: Integrator, gains: Gains, schedule: Schedule,
-                 x0: np.ndarray, config: PlannerConfig = PlannerConfig(),
-                 rng: np.random.Generator | None = None,
-                 comm_rng: np.random.Generator | None = None):
+    def __init__(
+        self,
+        fm: FollowerMatrix,
+        agent: Integrator,
+        gains: Gains,
+        schedule: Schedule,
+        x0: np.ndarray,
+        config: PlannerConfig = PlannerConfig(),
+        rng: np.random.Generator | None = None,
+        comm_rng: np.random.Generator | None = None,
+    ):
         check_config(config)
         fm.require_localizable()
         check_step(fm, agent, gains, config.law, config.dt)
@@ -211,7 +232,7 @@ class Planner:
         if coupling is None:
             raise PlannerError(f"law {config.law}: the follower matrix has no coupling matrix for it")
         W = coupling[:, self.order]
-        self._Wff = W[:, self.nl:]
+        self._Wff = W[:, self.nl :]
         y0 = X0 @ self.Ct
         eta0 = y0 @ self.Cpinv.T  # observers start from the first measurement
         parts = [X0.ravel(), eta0.ravel()]
@@ -219,13 +240,14 @@ class Planner:
         if config.law == "followerr":
             rows, cols = np.nonzero(W[:, :] * (1 - np.eye(W.shape[0], W.shape[1], k=self.nl)))
             ii = rows + self.nl
-            self.edges = np.stack([ii, cols], axis=1)           # (E, 2) internal indices, by follower
+            self.edges = np.stack([ii, cols], axis=1)  # (E, 2) internal indices, by follower
             wts = -W[rows, cols]
             parts.append(((y0[ii] - y0[cols]) @ self.Cpinv.T).ravel())
         Wc = sp.csr_matrix(W)
         Wc.sort_indices()
-        self._loop = laws.make_loop(config.law, self.n, self.nl, self.c1, self.c2, self.Ct, self.Lt, self.Kt,
-                                    self.Kbt, Wc, self.edges, wts)
+        self._loop = laws.make_loop(
+            config.law, self.n, self.nl, self.c1, self.c2, self.Ct, self.Lt, self.Kt, self.Kbt, Wc, self.edges, wts
+        )
         q = agent.C.shape[0]
         self._no_sigma, self._no_comm = np.zeros((self.nf, 3)), (np.zeros((0, 3 * m)), np.zeros((0, q)))
         self.s = np.concatenate(parts)
@@ -234,18 +256,22 @@ class Planner:
         self._ref_k0 = 0
         self.u = np.zeros((self.n, 3))
         self.sigma = np.zeros((self.nf, 3))  # switching value of the last step (c2 sigma is applied)
-        self.relay_pivots_max = 0            # implicit: most pivoting iterations one step needed
-        self.relay_unconverged = 0           # implicit: steps whose relay problem was not solved
+        self.relay_pivots_max = 0  # implicit: most pivoting iterations one step needed
+        self.relay_unconverged = 0  # implicit: steps whose relay problem was not solved
         self.comm: CommChannel | None = None
         if config.packet_loss > 0 or config.comm_delay > 0:
-            self.comm = CommChannel(W, self.nl, config.packet_loss, config.comm_delay,
-                                    comm_rng if comm_rng is not None else np.random.default_rng(0),
-                                    self._packets(X0, eta0, y0))
+            self.comm = CommChannel(
+                W,
+                self.nl,
+                config.packet_loss,
+                config.comm_delay,
+                comm_rng if comm_rng is not None else np.random.default_rng(0),
+                self._packets(X0, eta0, y0),
+            )
         # c2 = 0 (a maneuver that asks nothing of the leaders: a hover): no switching term, so the
         # relay problem is empty; the stage-wise sgn multiplies zero and the run is the linear loop's
         self._implicit = config.switching == "implicit" and self.c2 > 0
-        self._fused = (FusedRK4(self) if config.fused and self.s.size <= _FUSED_MAX and self.comm is None
-                       else None)
+        self._fused = FusedRK4(self) if config.fused and self.s.size <= _FUSED_MAX and self.comm is None else None
         self._response = SigmaResponse(self) if self._fused is None and self._implicit else None
 
     # ------------------------------------------------------------------ references
@@ -256,7 +282,7 @@ class Planner:
         j = k - self._ref_k0
         assert self._refs is not None  # computed by _ensure_chunk
         rho, noise = self._refs
-        return rho[2 * j: 2 * j + 3], noise[j]
+        return rho[2 * j : 2 * j + 3], noise[j]
 
     def _ensure_chunk(self, k: int) -> None:
         """Compute the exogenous inputs of the chunk of steps that contains step k."""
@@ -268,8 +294,11 @@ class Planner:
             xs = np.moveaxis(der[: self.m], 0, 2).reshape(len(ts), self.nl, 3 * self.m)
             rho = der[self.m] - xs @ self.Kbt
             q = self.agent.C.shape[0]
-            noise = (cfg.noise_sigma * self.rng.standard_normal((cfg.chunk, self.n, q)) if cfg.noise_sigma > 0
-                     else np.zeros((cfg.chunk, self.n, q)))
+            noise = (
+                cfg.noise_sigma * self.rng.standard_normal((cfg.chunk, self.n, q))
+                if cfg.noise_sigma > 0
+                else np.zeros((cfg.chunk, self.n, q))
+            )
             self._refs = (rho, noise)
             if self._fused is not None:
                 self._fused.precompute(rho, noise)
@@ -282,7 +311,7 @@ class Planner:
     def _split(self, s: np.ndarray):
         """The agents' states X and observers eta (internal order) in the state vector s."""
         n3 = self.n * 3 * self.m
-        return s[:n3].reshape(self.n, 3 * self.m), s[n3:2 * n3].reshape(self.n, 3 * self.m)
+        return s[:n3].reshape(self.n, 3 * self.m), s[n3 : 2 * n3].reshape(self.n, 3 * self.m)
 
     def _mode(self, sigma):
         """The kernels' switching mode and the sigma to hold (see :mod:`swarm.planning.laws`)."""
@@ -291,8 +320,11 @@ class Planner:
         return (laws.SATURATED if self.config.switching == "boundary" else laws.SIGN), self._no_sigma
 
     def _comm(self, comm):
-        return (self._no_comm if comm is None else
-                (np.ascontiguousarray(comm[0]), self._no_comm[1] if comm[1] is None else np.ascontiguousarray(comm[1])))
+        return (
+            self._no_comm
+            if comm is None
+            else (np.ascontiguousarray(comm[0]), self._no_comm[1] if comm[1] is None else np.ascontiguousarray(comm[1]))
+        )
 
     def _sliding(self, s: np.ndarray) -> np.ndarray:
         """The followers' sliding variables v (nf, 3) of the flat state s: the argument of sgn in
@@ -329,8 +361,20 @@ class Planner:
         mode, sig = self._mode(sigma)
         c0, c1 = self._no_comm
         ds, u, v = np.empty(self.s.size), np.empty((self.n, 3)), np.empty((self.nf, 3))
-        laws.rhs_into(self._loop, np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(rho, dtype=float),
-                      np.ascontiguousarray(noise, dtype=float), sig, mode, self.config.boundary_layer, c0, c1, ds, u, v)
+        laws.rhs_into(
+            self._loop,
+            np.ascontiguousarray(s, dtype=float),
+            np.ascontiguousarray(rho, dtype=float),
+            np.ascontiguousarray(noise, dtype=float),
+            sig,
+            mode,
+            self.config.boundary_layer,
+            c0,
+            c1,
+            ds,
+            u,
+            v,
+        )
         return ds, u, v
 
     def _rk4(self, s, rho, noise, sigma=None, comm=None):
@@ -338,8 +382,9 @@ class Planner:
         mode, sig = self._mode(sigma)
         c0, c1 = self._comm(comm)
         out, u, v = np.empty(s.size), np.empty((self.n, 3)), np.empty((self.nf, 3))
-        laws.rk4_into(self._loop, s, rho, noise, sig, mode, self.config.boundary_layer, c0, c1, self.config.dt,
-                      out, u, v)
+        laws.rk4_into(
+            self._loop, s, rho, noise, sig, mode, self.config.boundary_layer, c0, c1, self.config.dt, out, u, v
+        )
         return out, u, v
 
     def step(self) -> None:
@@ -351,10 +396,10 @@ class Planner:
         else:
             rho, noise = self._exogenous(self._k)
             comm = self._received(self.s, noise) if self.comm is not None else None
-            if self._response is None:                  # explicit / boundary: sgn at every stage
+            if self._response is None:  # explicit / boundary: sgn at every stage
                 self.s, self.u, v = self._rk4(self.s, rho, noise, comm=comm)
                 self.sigma = self._sgn(v)
-            else:                                       # implicit: sigma held over the step
+            else:  # implicit: sigma held over the step
                 self.s, self.u, self.sigma = self._response.step(self, rho, noise, self._comm(comm))
         self._k += 1
         self.t = self._t_base + self._k * h

@@ -20,9 +20,11 @@ __all__ = ["relay_solve", "require_negative_diagonal"]
 
 def require_negative_diagonal(diag: np.ndarray) -> None:
     if diag.size and not np.all(diag < 0):
-        raise PlannerError("implicit switching: the gain from sigma to the sliding variable over one step "
-                         f"must be negative (K B < 0), got diagonal entries up to {diag.max():.3g}; "
-                         "lower dt or check the gains")
+        raise PlannerError(
+            "implicit switching: the gain from sigma to the sliding variable over one step "
+            f"must be negative (K B < 0), got diagonal entries up to {diag.max():.3g}; "
+            "lower dt or check the gains"
+        )
 
 
 def relay_solve(gam, a: np.ndarray, sigma: np.ndarray, x0: np.ndarray | None = None, max_iter: int = 200) -> int:

@@ -19,7 +19,7 @@ def formation_error(fm: FollowerMatrix, states: np.ndarray) -> np.ndarray:
     xl = states[..., list(fm.leaders), :, :]
     xf = states[..., list(fm.followers), :, :]
     res = xf + np.einsum("fl,...lmd->...fmd", fm.sigma_matrix, xl)
-    return np.sqrt(np.sum(res ** 2, axis=(-3, -2, -1)))
+    return np.sqrt(np.sum(res**2, axis=(-3, -2, -1)))
 
 
 def formation_error_final(fm: FollowerMatrix, states: np.ndarray) -> float:

@@ -31,18 +31,50 @@ from .paths import ASSETS, SCENARIO_DIR, builtin_names, resolve
 from .reference import KeyDoc, key_reference
 from .writer import to_toml
 
-__all__ = ["ScenarioError", "Scenario", "Corridor", "Wall", "Opening", "Rates", "Success", "GainSpec",
-           "ManeuverDesign", "Disturbance", "Wind", "MotorFault", "Comm", "FEET", "dryden_sigma",
-           "load", "from_tables", "builtin_names", "resolve", "apply_override", "parse_override",
-           "ASSETS", "SCENARIO_DIR", "KeyDoc", "key_reference", "to_toml"]
+__all__ = [
+    "ScenarioError",
+    "Scenario",
+    "Corridor",
+    "Wall",
+    "Opening",
+    "Rates",
+    "Success",
+    "GainSpec",
+    "ManeuverDesign",
+    "Disturbance",
+    "Wind",
+    "MotorFault",
+    "Comm",
+    "FEET",
+    "dryden_sigma",
+    "load",
+    "from_tables",
+    "builtin_names",
+    "resolve",
+    "apply_override",
+    "parse_override",
+    "ASSETS",
+    "SCENARIO_DIR",
+    "KeyDoc",
+    "key_reference",
+    "to_toml",
+]
 
 if TYPE_CHECKING:
     from ..world.corridor import Corridor, Opening, Wall
     from ..world.disturbance import FEET, Comm, Disturbance, MotorFault, Wind, dryden_sigma
 
-_WORLD = {"Corridor": "corridor", "Wall": "corridor", "Opening": "corridor", "Disturbance": "disturbance",
-          "Wind": "disturbance", "MotorFault": "disturbance", "Comm": "disturbance", "FEET": "disturbance",
-          "dryden_sigma": "disturbance"}
+_WORLD = {
+    "Corridor": "corridor",
+    "Wall": "corridor",
+    "Opening": "corridor",
+    "Disturbance": "disturbance",
+    "Wind": "disturbance",
+    "MotorFault": "disturbance",
+    "Comm": "disturbance",
+    "FEET": "disturbance",
+    "dryden_sigma": "disturbance",
+}
 
 
 def __getattr__(name: str) -> Any:

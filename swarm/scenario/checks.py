@@ -12,26 +12,47 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Check", "positive", "at_least", "within", "between", "one_of", "up_to", "each_within", "norm_at_most",
-           "MAX_DURATION", "MAX_STEPS", "MAX_AGENTS", "MAX_TABLES", "MAX_SMOOTHNESS", "MAX_WIND", "MAX_GUST",
-           "MAX_DRAG", "MAX_MOTOR_TAU", "MAX_COMM_DELAY", "MAX_DELAY_STEPS", "MAX_SPEED", "MAX_LENGTH",
-           "MAX_GAIN"]
+__all__ = [
+    "Check",
+    "positive",
+    "at_least",
+    "within",
+    "between",
+    "one_of",
+    "up_to",
+    "each_within",
+    "norm_at_most",
+    "MAX_DURATION",
+    "MAX_STEPS",
+    "MAX_AGENTS",
+    "MAX_TABLES",
+    "MAX_SMOOTHNESS",
+    "MAX_WIND",
+    "MAX_GUST",
+    "MAX_DRAG",
+    "MAX_MOTOR_TAU",
+    "MAX_COMM_DELAY",
+    "MAX_DELAY_STEPS",
+    "MAX_SPEED",
+    "MAX_LENGTH",
+    "MAX_GAIN",
+]
 
 # The physical and size bounds of a scenario: what a file may set, each stated once.
-MAX_DURATION = 3600.0     # s, a run (and a designed maneuver) lasts at most an hour
-MAX_STEPS = 5_000_000     # physics steps of one run (an hour at 1 ms is 3.6 million)
-MAX_AGENTS = 1000         # rows of formation.nominal
-MAX_TABLES = 1000         # keyframes, walls, openings of a wall, motor faults
-MAX_SMOOTHNESS = 12       # the schedule's continuity C^k
-MAX_WIND = 100.0          # m/s, mean wind (a category-5 hurricane is 70 m/s)
-MAX_GUST = 50.0           # m/s, gust standard deviation per axis
-MAX_DRAG = 10.0           # N s^2/m^2 or N s/m per axis (a 1 kg quadrotor's is about 0.01)
-MAX_MOTOR_TAU = 1.0       # s, an actuator's lag (real motors: 10 to 100 ms)
-MAX_COMM_DELAY = 1.0      # s, transport delay of a packet
-MAX_DELAY_STEPS = 1000    # planner steps a packet may be delayed
-MAX_SPEED = 100.0         # m/s, a designed cruise speed or a reference's limit
-MAX_LENGTH = 1.0e4        # m, lengths, heights and distances in the world
-MAX_GAIN = 1.0e6          # c1, c2, the decay rate, zeta, the poles' magnitude, a boundary layer
+MAX_DURATION = 3600.0  # s, a run (and a designed maneuver) lasts at most an hour
+MAX_STEPS = 5_000_000  # physics steps of one run (an hour at 1 ms is 3.6 million)
+MAX_AGENTS = 1000  # rows of formation.nominal
+MAX_TABLES = 1000  # keyframes, walls, openings of a wall, motor faults
+MAX_SMOOTHNESS = 12  # the schedule's continuity C^k
+MAX_WIND = 100.0  # m/s, mean wind (a category-5 hurricane is 70 m/s)
+MAX_GUST = 50.0  # m/s, gust standard deviation per axis
+MAX_DRAG = 10.0  # N s^2/m^2 or N s/m per axis (a 1 kg quadrotor's is about 0.01)
+MAX_MOTOR_TAU = 1.0  # s, an actuator's lag (real motors: 10 to 100 ms)
+MAX_COMM_DELAY = 1.0  # s, transport delay of a packet
+MAX_DELAY_STEPS = 1000  # planner steps a packet may be delayed
+MAX_SPEED = 100.0  # m/s, a designed cruise speed or a reference's limit
+MAX_LENGTH = 1.0e4  # m, lengths, heights and distances in the world
+MAX_GAIN = 1.0e6  # c1, c2, the decay rate, zeta, the poles' magnitude, a boundary layer
 
 
 @dataclass(frozen=True)
@@ -77,6 +98,7 @@ def up_to(hi: float, unit: str = "", *, strict_low: bool = False) -> Check:
         if not v >= 0:
             return "must be >= 0" + (f" ({unit})" if unit else "")
         return f"must be at most {_num(hi)}" + (f" {unit}" if unit else "") + " (the bound of what is physical here)"
+
     return Check(text, lambda v: bool((v > 0 if strict_low else v >= 0) and v <= hi), reason)
 
 
@@ -89,6 +111,7 @@ def each_within(lo: float, hi: float, unit: str = "") -> Check:
         if np.any(np.asarray(a) < lo):
             return f"must be >= {_num(lo)} on every axis"
         return f"must be at most {_num(hi)}{units} on every axis (the bound of what is physical here)"
+
     return Check(text, lambda a: bool(np.all((np.asarray(a) >= lo) & (np.asarray(a) <= hi))), reason)
 
 
@@ -108,6 +131,7 @@ def one_of(options: Iterable[str], what: str = "") -> Check:
     opts = tuple(options)
     quoted = ", ".join(f'"{o}"' for o in opts)
     if what:
-        return Check(f"one of {quoted}", lambda v: v in opts,
-                     lambda v: f"unknown {what} {v!r}; choose one of {', '.join(opts)}")
+        return Check(
+            f"one of {quoted}", lambda v: v in opts, lambda v: f"unknown {what} {v!r}; choose one of {', '.join(opts)}"
+        )
     return Check(f"one of {quoted}", lambda v: v in opts, "must be " + " or ".join(f'"{o}"' for o in opts))

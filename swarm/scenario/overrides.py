@@ -22,8 +22,10 @@ def _steps(key: str, file: str) -> list[str | int]:
     for part in parts:
         mt = _KEY_PART.match(part)
         if not mt:
-            raise ScenarioError(f"{file}: {key}: not a scenario key (write it as in the messages, e.g. "
-                                f"world.corridor.wall[0].opening[0].width)")
+            raise ScenarioError(
+                f"{file}: {key}: not a scenario key (write it as in the messages, e.g. "
+                f"world.corridor.wall[0].opening[0].width)"
+            )
         steps.append(mt.group(1))
         steps += [int(ix) for ix in re.findall(r"\d+", mt.group(2))]
     if not steps:
@@ -39,8 +41,9 @@ def apply_override(data: dict, key: str, value: object, file: str = "override") 
     for here, nxt in zip(steps[:-1], steps[1:]):
         if isinstance(here, int):
             if not isinstance(node, list) or here >= len(node):
-                raise ScenarioError(f"{file}: {key}: no entry [{here}] (there are "
-                                    f"{len(node) if isinstance(node, list) else 0})")
+                raise ScenarioError(
+                    f"{file}: {key}: no entry [{here}] (there are {len(node) if isinstance(node, list) else 0})"
+                )
             node = node[here]
         else:
             if not isinstance(node, dict):

@@ -33,8 +33,10 @@ def resolve(name_or_path: str | os.PathLike | None) -> Path:
         return p
     cand = SCENARIO_DIR / f"{name_or_path}.toml"
     if not cand.is_file():
-        raise ScenarioError(f"{name_or_path}: unknown scenario; built-in ones are "
-                            f"{', '.join(builtin_names())}, or give a path to a .toml file")
+        raise ScenarioError(
+            f"{name_or_path}: unknown scenario; built-in ones are "
+            f"{', '.join(builtin_names())}, or give a path to a .toml file"
+        )
     return cand
 
 

@@ -18,18 +18,29 @@ from .model import ScenarioError
 
 __all__ = ["Reader", "Recorder", "REQUIRED", "describe", "all_numbers"]
 
-REQUIRED: Any = ...   # the default of a key that must be given
+REQUIRED: Any = ...  # the default of a key that must be given
 
-_KIND_NAMES = {float: "a number", int: "a whole number", str: "a string", bool: "true or false",
-               list: "a list", dict: "a table"}
-_TYPE_TEXT = {float: "number", int: "whole number", str: "string", bool: "boolean", list: "list",
-              dict: "table"}
+_KIND_NAMES = {
+    float: "a number",
+    int: "a whole number",
+    str: "a string",
+    bool: "true or false",
+    list: "a list",
+    dict: "a table",
+}
+_TYPE_TEXT = {float: "number", int: "whole number", str: "string", bool: "boolean", list: "list", dict: "table"}
 
 
 def describe(val: object) -> str:
     """``a number 3.5``: the kind and (shortened) value, for the reasons."""
-    kind = {bool: "a boolean", int: "a whole number", float: "a number", str: "a string", list: "a list",
-            dict: "a table"}.get(type(val), type(val).__name__)
+    kind = {
+        bool: "a boolean",
+        int: "a whole number",
+        float: "a number",
+        str: "a string",
+        list: "a list",
+        dict: "a table",
+    }.get(type(val), type(val).__name__)
     text = repr(val)
     return f"{kind} {text if len(text) <= 40 else text[:37] + '...'}"
 
@@ -75,8 +86,9 @@ class Recorder:
             self.entries[key] = [type_text, default, [range_text] if range_text else [], meaning]
             return
         if (entry[0], entry[1], entry[3]) != (type_text, default, meaning):
-            raise RuntimeError(f"scenario key {key} is described two ways: {entry} and "
-                               f"{[type_text, default, range_text, meaning]}")
+            raise RuntimeError(
+                f"scenario key {key} is described two ways: {entry} and {[type_text, default, range_text, meaning]}"
+            )
         if range_text and range_text not in entry[2]:
             entry[2].append(range_text)
 
@@ -95,22 +107,45 @@ class Reader:
     def has(self, key: str) -> bool:
         return key in self.table
 
-    def _note(self, key: str, type_text: str, default: object, check: Check | None, doc: str,
-              default_text: str | None) -> None:
+    def _note(
+        self, key: str, type_text: str, default: object, check: Check | None, doc: str, default_text: str | None
+    ) -> None:
         self.used.add(key)
         if self.recorder is not None:
             path = re.sub(r"\[\d+\]", "[i]", self.prefix) + key
-            self.recorder.record(path, type_text, default_text if default_text is not None else show_default(default),
-                                 check.range if check is not None else "", doc)
+            self.recorder.record(
+                path,
+                type_text,
+                default_text if default_text is not None else show_default(default),
+                check.range if check is not None else "",
+                doc,
+            )
 
-    def raw(self, key: str, default: object, *, type_text: str, doc: str, range_text: str = "",
-            default_text: str | None = None) -> Any:
+    def raw(
+        self,
+        key: str,
+        default: object,
+        *,
+        type_text: str,
+        doc: str,
+        range_text: str = "",
+        default_text: str | None = None,
+    ) -> Any:
         """The value as the file has it (``default`` when absent), for keys of more than one kind."""
         self._note(key, type_text, default, Check(range_text, bool, "") if range_text else None, doc, default_text)
         return self.table.get(key, default)
 
-    def get(self, key: str, kind: type, default: object = REQUIRED, *, doc: str, check: Check | None = None,
-            default_text: str | None = None, type_text: str | None = None) -> Any:
+    def get(
+        self,
+        key: str,
+        kind: type,
+        default: object = REQUIRED,
+        *,
+        doc: str,
+        check: Check | None = None,
+        default_text: str | None = None,
+        type_text: str | None = None,
+    ) -> Any:
         """``key`` as ``kind`` (ints pass as floats), finite, and passing ``check``."""
         self._note(key, type_text or _TYPE_TEXT.get(kind, kind.__name__), default, check, doc, default_text)
         if key not in self.table:
@@ -126,17 +161,28 @@ class Reader:
             val = float(val)
         if not isinstance(val, kind) or isinstance(val, bool) and kind is not bool:
             raise self.err(key, f"expected {_KIND_NAMES.get(kind, kind.__name__)}, got {describe(val)}")
-        if kind is float and isinstance(val, float) and not np.isfinite(val):  # a float by now: the isinstance narrows it for mypy
+        if (
+            kind is float and isinstance(val, float) and not np.isfinite(val)
+        ):  # a float by now: the isinstance narrows it for mypy
             raise self.err(key, f"must be a finite number, got {val!r}")
         self.require(key, val, check, record=False)
         return val
 
-    def array(self, key: str, shape: Sequence[int | None], default: object = REQUIRED, *, doc: str,
-              check: Check | None = None, dims: Sequence[str] | None = None,
-              default_text: str | None = None) -> Any:
+    def array(
+        self,
+        key: str,
+        shape: Sequence[int | None],
+        default: object = REQUIRED,
+        *,
+        doc: str,
+        check: Check | None = None,
+        dims: Sequence[str] | None = None,
+        default_text: str | None = None,
+    ) -> Any:
         """``key`` as a float array of ``shape`` (None: any length); ``dims`` names the sizes for the reference."""
-        self._note(key, array_type(dims or ["N" if s is None else str(s) for s in shape]), default, check, doc,
-                   default_text)
+        self._note(
+            key, array_type(dims or ["N" if s is None else str(s) for s in shape]), default, check, doc, default_text
+        )
         if key not in self.table:
             if default is REQUIRED:
                 raise self.err(key, "missing")
@@ -200,11 +246,21 @@ class Reader:
             out.append(Reader(self.file, item, f"{self.prefix}{key}[{i}].", self.recorder))
         return out
 
-    def auto_or(self, key: str, auto: Callable[[], Any], given: Callable[[str], Any], *, type_text: str,
-                doc: str, check: Check | None = None, default_text: str = "") -> Any:
+    def auto_or(
+        self,
+        key: str,
+        auto: Callable[[], Any],
+        given: Callable[[str], Any],
+        *,
+        type_text: str,
+        doc: str,
+        check: Check | None = None,
+        default_text: str = "",
+    ) -> Any:
         """``key`` absent or ``"auto"``: ``auto()``; otherwise ``given(key)`` (which reads it unrecorded)."""
-        self._note(key, f'"auto" or {type_text}', "auto", check, doc,
-                   '"auto"' + (f" ({default_text})" if default_text else ""))
+        self._note(
+            key, f'"auto" or {type_text}', "auto", check, doc, '"auto"' + (f" ({default_text})" if default_text else "")
+        )
         if self.table.get(key, "auto") == "auto":
             return auto()
         return given(key)

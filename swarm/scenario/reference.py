@@ -37,8 +37,14 @@ def _every_disturbance(tables: dict) -> dict:
     out = copy.deepcopy(tables)
     dt = out.get("rates", {}).get("planner_dt", 0.004)
     out["disturbance"] = {
-        "wind": {"velocity": [0.0, 1.0, 0.0], "sigma": [0.1, 0.1, 0.05], "altitude": 5.0, "airspeed": 1.0,
-                 "drag": [0.02, 0.02, 0.07], "linear_drag": [0.001, 0.001, 0.001]},
+        "wind": {
+            "velocity": [0.0, 1.0, 0.0],
+            "sigma": [0.1, 0.1, 0.05],
+            "altitude": 5.0,
+            "airspeed": 1.0,
+            "drag": [0.02, 0.02, 0.07],
+            "linear_drag": [0.001, 0.001, 0.001],
+        },
         "motor": {"tau": 0.01},
         "motor_fault": [{"drone": 0, "rotor": 0, "fraction": 0.1, "t": 0.0}],
         "comm": {"packet_loss": 0.1, "delay": 2 * dt},
@@ -55,15 +61,17 @@ def _collect() -> tuple[KeyDoc, ...]:
     for data, path in runs:
         read(Reader(str(path), data, recorder=rec), path)
     order = {key: i for i, key in enumerate(rec.entries)}
-    docs = [KeyDoc(key, type_text, default, "; ".join(ranges), meaning)
-            for key, (type_text, default, ranges, meaning) in rec.entries.items()]
+    docs = [
+        KeyDoc(key, type_text, default, "; ".join(ranges), meaning)
+        for key, (type_text, default, ranges, meaning) in rec.entries.items()
+    ]
     return tuple(sorted(docs, key=lambda d: _schema_position(d.key, order)))
 
 
 def _schema_position(key: str, order: dict[str, int]) -> tuple[int, ...]:
     """Where ``key`` goes: after its table, among its siblings in the order the loader read them."""
     parts = key.split(".")
-    prefixes = [".".join(parts[:i + 1]) for i in range(len(parts))]
+    prefixes = [".".join(parts[: i + 1]) for i in range(len(parts))]
     return tuple(order[p.removesuffix("[i]")] for p in prefixes)
 
 

@@ -42,8 +42,11 @@ def _is_number(v: object) -> bool:
 
 def _is_matrix(v: object) -> TypeGuard[list[list[float]]]:
     """A list of two or more rows, each a non-empty list of numbers."""
-    return (isinstance(v, list) and len(v) > 1
-            and all(isinstance(r, list) and r and all(_is_number(x) for x in r) for r in v))
+    return (
+        isinstance(v, list)
+        and len(v) > 1
+        and all(isinstance(r, list) and r and all(_is_number(x) for x in r) for r in v)
+    )
 
 
 def _value(v: object) -> str:
@@ -88,5 +91,9 @@ def _table(tables: Mapping, notes: Mapping[str, object], prefix: str) -> str:
         per = notes.get(f"{prefix}{k}") or []
         for i, item in enumerate(v):
             note = per[i] if isinstance(per, list) and i < len(per) else None
-            out += ["", f"[[{name}]]" + (f"   # {note}" if note is not None else ""), _table(item, notes, name + ".").rstrip("\n")]
+            out += [
+                "",
+                f"[[{name}]]" + (f"   # {note}" if note is not None else ""),
+                _table(item, notes, name + ".").rstrip("\n"),
+            ]
     return "\n".join(out) + "\n"

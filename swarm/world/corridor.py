@@ -16,11 +16,11 @@ class Opening:
     """A rectangular hole in a wall, rotated by ``angle_deg`` in the wall plane."""
 
     name: str
-    y: float            # m, centre in the wall plane (world frame, after altitude offset)
-    z: float            # m
-    width: float        # m, along the wall before rotation
-    height: float       # m
-    angle_deg: float    # rotation in the wall plane (about the corridor axis x)
+    y: float  # m, centre in the wall plane (world frame, after altitude offset)
+    z: float  # m
+    width: float  # m, along the wall before rotation
+    height: float  # m
+    angle_deg: float  # rotation in the wall plane (about the corridor axis x)
 
 
 @dataclass(frozen=True)
@@ -28,8 +28,8 @@ class Wall:
     """A passage wall across the corridor at ``x``, solid except for its openings."""
 
     name: str
-    x: float            # m, wall plane position along the corridor
-    thickness: float    # m
+    x: float  # m, wall plane position along the corridor
+    thickness: float  # m
     openings: tuple[Opening, ...]
 
 
@@ -37,9 +37,9 @@ class Wall:
 class Corridor:
     """A box along x: floor at z = 0, side walls at y = +-width/2, an optional ceiling."""
 
-    width: float        # m (y from -width/2 to width/2)
-    height: float       # m
-    x_min: float        # m
-    x_max: float        # m
+    width: float  # m (y from -width/2 to width/2)
+    height: float  # m
+    x_min: float  # m
+    x_max: float  # m
     ceiling: bool
     walls: tuple[Wall, ...]

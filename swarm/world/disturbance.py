@@ -49,8 +49,22 @@ from ..compiled import compiled
 if TYPE_CHECKING:  # annotations only: the scenario reads these dataclasses without loading MuJoCo
     from .drone import DroneModel
 
-__all__ = ["Disturbance", "Wind", "MotorFault", "Comm", "FEET", "dryden_sigma",
-           "STANDARD_AIR", "DragModel", "drag_model", "dryden_lengths", "Gusts", "Motors", "WindField", "Disturbances"]
+__all__ = [
+    "Disturbance",
+    "Wind",
+    "MotorFault",
+    "Comm",
+    "FEET",
+    "dryden_sigma",
+    "STANDARD_AIR",
+    "DragModel",
+    "drag_model",
+    "dryden_lengths",
+    "Gusts",
+    "Motors",
+    "WindField",
+    "Disturbances",
+]
 
 # MIL-F-8785C low altitude: sigma_w = 0.1 W_20, sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4 (h in ft)
 FEET = 3.281  # ft per m
@@ -72,11 +86,11 @@ class Wind:
     one independent gust per drone, seeded by the scenario's seed."""
 
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s, mean wind in the world frame
-    sigma: tuple[float, float, float] = (0.0, 0.0, 0.0)     # m/s, standard deviation of the gusts per world axis
-    altitude: float = 0.0          # m, height that sets the Dryden scale lengths
-    airspeed: float = 1.0          # m/s, V of the Dryden filters (RotorPy's value): time constants L / V
-    drag: tuple[float, float, float] | None = None          # N s^2/m^2 per body axis; None: from the drone
-    linear_drag: tuple[float, float, float] | None = None   # N s/m per body axis; None: from the drone
+    sigma: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s, standard deviation of the gusts per world axis
+    altitude: float = 0.0  # m, height that sets the Dryden scale lengths
+    airspeed: float = 1.0  # m/s, V of the Dryden filters (RotorPy's value): time constants L / V
+    drag: tuple[float, float, float] | None = None  # N s^2/m^2 per body axis; None: from the drone
+    linear_drag: tuple[float, float, float] | None = None  # N s/m per body axis; None: from the drone
 
     @property
     def enabled(self) -> bool:
@@ -87,18 +101,18 @@ class Wind:
 class MotorFault:
     """From time ``t`` one actuator of one drone delivers only (1 - fraction) of its command."""
 
-    drone: int          # the drone (agent index) whose actuator fails
-    rotor: int          # actuator index 0..3, in the drone file's order (a rotor for per-rotor drones)
-    fraction: float     # share of its thrust (ctrl) lost, 0..1
-    t: float            # s, paper time from which it is lost
+    drone: int  # the drone (agent index) whose actuator fails
+    rotor: int  # actuator index 0..3, in the drone file's order (a rotor for per-rotor drones)
+    fraction: float  # share of its thrust (ctrl) lost, 0..1
+    t: float  # s, paper time from which it is lost
 
 
 @dataclass(frozen=True)
 class Comm:
     """Faults on the links a follower receives its neighbours' y_j, eta_j (or x_j) over."""
 
-    packet_loss: float = 0.0    # probability that a link loses a planner step's packet
-    delay: float = 0.0          # s, transport delay of every packet (a whole number of planner steps)
+    packet_loss: float = 0.0  # probability that a link loses a planner step's packet
+    delay: float = 0.0  # s, transport delay of every packet (a whole number of planner steps)
 
     @property
     def enabled(self) -> bool:
@@ -110,7 +124,7 @@ class Disturbance:
     """``[disturbance]``: each part off by default; the tracker never sees any of them."""
 
     wind: Wind = Wind()
-    motor_tau: float = 0.0                  # s, first-order lag of every actuator's ctrl (0: none)
+    motor_tau: float = 0.0  # s, first-order lag of every actuator's ctrl (0: none)
     motor_faults: tuple[MotorFault, ...] = ()
     comm: Comm = Comm()
 
@@ -151,8 +165,9 @@ def drag_model(drone: DroneModel, density: float, viscosity: float, wind: Wind) 
     fluid = density > 0 or viscosity > 0
     rho, beta = (density, viscosity) if fluid else STANDARD_AIR
     quad, linear = 0.5 * rho * area, np.full(3, 3.0 * np.pi * beta * box.mean())
-    source = "the drone file's air (MuJoCo's inertia-box model)" if fluid else \
-        "MuJoCo's inertia-box model at standard air"
+    source = (
+        "the drone file's air (MuJoCo's inertia-box model)" if fluid else "MuJoCo's inertia-box model at standard air"
+    )
     if wind.drag is not None or wind.linear_drag is not None:
         quad = quad if wind.drag is None else np.asarray(wind.drag, float)
         linear = linear if wind.linear_drag is None else np.asarray(wind.linear_drag, float)
@@ -187,10 +202,10 @@ class Gusts:
                 continue
             T = lengths[a] / airspeed
             b, ap = 2.0 * T, 2.0 * np.sqrt(3.0) * T
-            A = np.array([[0.0, 1.0], [-1.0 / b ** 2, -2.0 / b]])
+            A = np.array([[0.0, 1.0], [-1.0 / b**2, -2.0 / b]])
             BB = np.array([[0.0, 0.0], [0.0, 1.0]])
             P = solve_continuous_lyapunov(A, -BB)
-            c = np.array([1.0 / b ** 2, ap / b ** 2])
+            c = np.array([1.0 / b**2, ap / b**2])
             self.c[a] = c * self.sigma[a] / np.sqrt(c @ P @ c)
             # Van Loan: Phi and the step's noise covariance Q without the cancellation in P - Phi P Phi^T
             E = expm(np.block([[-A, BB], [np.zeros((2, 2)), A.T]]) * dt)
@@ -248,8 +263,11 @@ class WindField:
         self.force = np.zeros((n, 3))
         self.stats = np.zeros(6)  # sum of squared gusts (x, y, z), gust steps, largest gust, largest force
         g = self.gusts
-        self._gust = (g.x, g.phi, g.chol, g.c) if g is not None else (np.zeros((3, 2, 0)), np.zeros((3, 2, 2)),
-                                                                      np.zeros((3, 2, 2)), np.zeros((3, 2)))
+        self._gust = (
+            (g.x, g.phi, g.chol, g.c)
+            if g is not None
+            else (np.zeros((3, 2, 0)), np.zeros((3, 2, 2)), np.zeros((3, 2, 2)), np.zeros((3, 2)))
+        )
         self._none = np.zeros((3, 2, 0))
 
     @property
@@ -263,16 +281,41 @@ class WindField:
     def apply(self, qpos, qvel, qp, qv, xfrc, bodies, add: bool) -> None:
         """Drag of this step into ``xfrc`` (rows ``bodies``; ``add``: onto the thrust wrench there)."""
         xi = self.gusts.noise() if self.gusts is not None else self._none
-        _wind_step(qpos, qvel, qp, qv, self.drag.axes, self.drag.quad, self.drag.linear, *self._gust, xi,
-                   self._still, self.w, self.base, self.force, xfrc, bodies, add, self.stats)
+        _wind_step(
+            qpos,
+            qvel,
+            qp,
+            qv,
+            self.drag.axes,
+            self.drag.quad,
+            self.drag.linear,
+            *self._gust,
+            xi,
+            self._still,
+            self.w,
+            self.base,
+            self.force,
+            xfrc,
+            bodies,
+            add,
+            self.stats,
+        )
 
     def report(self) -> dict:
         rms = np.sqrt(self.stats[:3] / max(self.stats[3] * self.n, 1))
-        return {"enabled": True, "mean_m_s": self.mean.tolist(), "sigma_m_s": list(self.wind.sigma),
-                "scale_lengths_m": self.lengths.tolist(), "airspeed_m_s": self.wind.airspeed,
-                "drag_N_s2_m2": self.drag.quad.tolist(), "linear_drag_N_s_m": self.drag.linear.tolist(),
-                "drag_source": self.drag.source, "gust_rms_m_s": rms.tolist(), "max_gust_m_s": self.max_gust,
-                "max_drag_component_N": self.max_force}
+        return {
+            "enabled": True,
+            "mean_m_s": self.mean.tolist(),
+            "sigma_m_s": list(self.wind.sigma),
+            "scale_lengths_m": self.lengths.tolist(),
+            "airspeed_m_s": self.wind.airspeed,
+            "drag_N_s2_m2": self.drag.quad.tolist(),
+            "linear_drag_N_s_m": self.drag.linear.tolist(),
+            "drag_source": self.drag.source,
+            "gust_rms_m_s": rms.tolist(),
+            "max_gust_m_s": self.max_gust,
+            "max_drag_component_N": self.max_force,
+        }
 
 
 def _quat_mat(q0, q1, q2, q3, r):
@@ -305,8 +348,9 @@ def _drag(qpos, qvel, qp, qv, axes, quad, lin, w, base, out):
                 out[i, a] += r[a, b] * f
 
 
-def _wind_step(qpos, qvel, qp, qv, axes, quad, lin, x, phi, chol, c, xi, still, w, base, force, xfrc, bodies, add,
-               stats):
+def _wind_step(
+    qpos, qvel, qp, qv, axes, quad, lin, x, phi, chol, c, xi, still, w, base, force, xfrc, bodies, add, stats
+):
     """One physics step of the wind: the gusts advance (x: (3, 2, n), or (3, 2, 0) without gusts),
     w = still + gusts, the drag into ``force`` and ``xfrc``, the statistics into ``stats``."""
     if x.shape[2]:
@@ -336,8 +380,9 @@ class Motors:
         h = dt / self.tau if self.tau > 0 else inf
         self.alpha = -expm1(-h) if self.tau > 0 else 1.0  # 1 - e^(-dt/tau) over a step, exact for a slow motor
         # the lag's mean over a step, relative to the command: 1 - (1 - e^(-h)) / h (its series for small h)
-        self.beta = (((h / 2 - h * h / 6 + h ** 3 / 24 - h ** 4 / 120) if h < 1e-3 else (h + expm1(-h)) / h)
-                     if self.tau > 0 else 1.0)
+        self.beta = (
+            ((h / 2 - h * h / 6 + h**3 / 24 - h**4 / 120) if h < 1e-3 else (h + expm1(-h)) / h) if self.tau > 0 else 1.0
+        )
         self.state = np.array(ctrl0, dtype=float).reshape(n, 4).copy()
         self.gain = np.ones((n, 4))
         self.faults = sorted(dist.motor_faults, key=lambda f: f.t)
@@ -375,16 +420,23 @@ class Disturbances:
     written to MuJoCo every step, and the wind's drag goes into ``xfrc_applied`` (onto the thrust
     wrench in wrench mode, which ``thrust_applied`` records after each ``apply_thrusts``)."""
 
-    def __init__(self, dist: Disturbance, scene, data, drone: DroneModel, ctrl: np.ndarray, dt: float,
-                 rng: np.random.Generator):
+    def __init__(
+        self, dist: Disturbance, scene, data, drone: DroneModel, ctrl: np.ndarray, dt: float, rng: np.random.Generator
+    ):
         self.dist, self.scene, self.data, self.ctrl = dist, scene, data, ctrl
         n = scene.n_drones
         self.motors = Motors(dist, n, ctrl, dt) if dist.motor_tau > 0 or dist.motor_faults else None
         self.wind = None
         if dist.wind.enabled:
             opt = scene.model.opt
-            self.wind = WindField(dist.wind, drag_model(drone, float(opt.density), float(opt.viscosity), dist.wind),
-                                  scene.model, dt, n, rng)
+            self.wind = WindField(
+                dist.wind,
+                drag_model(drone, float(opt.density), float(opt.viscosity), dist.wind),
+                scene.model,
+                dt,
+                n,
+                rng,
+            )
         self.on = self.motors is not None or self.wind is not None
         self._wrench = scene.thrust_mode == "wrench"
         self._thrust = np.zeros((n, 6))  # wrench mode: the thrust wrench last written
@@ -417,8 +469,13 @@ class Disturbances:
         motor = {"enabled": d.motor_tau > 0, "tau_s": d.motor_tau}
         if self.motors is not None and d.motor_tau > 0:
             motor["max_lag_ctrl"] = self.motors.max_lag  # largest |delivered - command| (N for rotors)
-        return {"enabled": d.enabled, "wind": wind, "motor": motor, "motor_faults": fault_records,
-                "comm": comm if comm is not None else {"enabled": False}}
+        return {
+            "enabled": d.enabled,
+            "wind": wind,
+            "motor": motor,
+            "motor_faults": fault_records,
+            "comm": comm if comm is not None else {"enabled": False},
+        }
 
 
 _dryden_step, _quat_mat, _drag, _wind_step, _lag = compiled(_dryden_step, _quat_mat, _drag, _wind_step, _lag)

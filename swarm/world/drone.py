@@ -27,8 +27,8 @@ from ..errors import SwarmError
 
 __all__ = ["DroneModelError", "DroneModel", "load_drone", "drone_from_model", "subtree_of"]
 
-GRAVITY = 9.81       # m/s^2, as in the tracker
-LIFT_MARGIN = 1.2    # the actuators must hold this many times the weight, level
+GRAVITY = 9.81  # m/s^2, as in the tracker
+LIFT_MARGIN = 1.2  # the actuators must hold this many times the weight, level
 MAX_TILT_COS = 0.99  # a thrust axis within ~8 deg of body z counts as along it
 
 
@@ -39,22 +39,22 @@ class DroneModelError(SwarmError):
 @dataclass(frozen=True)
 class DroneModel:
     path: Path
-    body: str                  # name of the drone's free body ("" when unnamed)
-    body_id: int               # its id in the drone's own model
-    mass: float                # kg, whole subtree
-    inertia: np.ndarray        # (3,) kg m^2, diagonal of inertia_tensor
+    body: str  # name of the drone's free body ("" when unnamed)
+    body_id: int  # its id in the drone's own model
+    mass: float  # kg, whole subtree
+    inertia: np.ndarray  # (3,) kg m^2, diagonal of inertia_tensor
     inertia_tensor: np.ndarray  # (3, 3) kg m^2, subtree about its centre of mass, body axes
-    wrench: np.ndarray         # (6, 4) body-frame force (3) and torque about the COM (3) per unit ctrl
-    allocation: np.ndarray     # (4, 4): (T, tau_x, tau_y, tau_z) = allocation @ ctrl; rows 2..5 of wrench
-    body_wrench: np.ndarray    # (6, 4) as wrench, torque about the free body's own COM (for xfrc_applied)
-    ctrl_min: np.ndarray       # (4,) actuator ctrl lower limits (N for rotors, ctrl units otherwise)
-    ctrl_max: np.ndarray       # (4,) upper limits
-    hover_ctrl: np.ndarray     # (4,) ctrl that holds the drone level against gravity
-    max_thrust: float          # N, the largest collective thrust with zero torques (hover_ctrl scaled up)
-    arm_length: float          # m, mean horizontal distance of the actuator sites from the COM
-    radius: float              # m, horizontal half-extent of the collision geoms
+    wrench: np.ndarray  # (6, 4) body-frame force (3) and torque about the COM (3) per unit ctrl
+    allocation: np.ndarray  # (4, 4): (T, tau_x, tau_y, tau_z) = allocation @ ctrl; rows 2..5 of wrench
+    body_wrench: np.ndarray  # (6, 4) as wrench, torque about the free body's own COM (for xfrc_applied)
+    ctrl_min: np.ndarray  # (4,) actuator ctrl lower limits (N for rotors, ctrl units otherwise)
+    ctrl_max: np.ndarray  # (4,) upper limits
+    hover_ctrl: np.ndarray  # (4,) ctrl that holds the drone level against gravity
+    max_thrust: float  # N, the largest collective thrust with zero torques (hover_ctrl scaled up)
+    arm_length: float  # m, mean horizontal distance of the actuator sites from the COM
+    radius: float  # m, horizontal half-extent of the collision geoms
     actuators: tuple[str, ...]  # labels: the actuator's name, or "actuator <id>" when unnamed
-    convention: str            # "per rotor", "thrust and moments" or "mixed"
+    convention: str  # "per rotor", "thrust and moments" or "mixed"
     bounding_radius: float = 0.0  # m, sphere about the COM holding every collision geom (drone-to-drone distance)
 
 
@@ -101,7 +101,8 @@ def drone_from_model(model: mujoco.MjModel, path: Path) -> DroneModel:
             raise DroneModelError(
                 f"{path}: the actuators cannot lift {mass:.3f} kg with margin: holding {s:.1f} x the weight "
                 f"level needs ctrl {np.round(s * hover, 6).tolist()}, outside the ctrlrange "
-                f"{np.stack([lo, hi], 1).round(6).tolist()}")
+                f"{np.stack([lo, hi], 1).round(6).tolist()}"
+            )
     up = np.where(hover > 1e-12, hi / np.where(hover > 1e-12, hover, 1), np.inf)
     down = np.where(hover < -1e-12, lo / np.where(hover < -1e-12, hover, 1), np.inf)
     max_thrust = float(min(up.min(), down.min()) * mass * GRAVITY)
@@ -117,12 +118,26 @@ def drone_from_model(model: mujoco.MjModel, path: Path) -> DroneModel:
             radius = max(radius, float(np.linalg.norm(data.geom_xpos[g][:2] - com[:2]) + model.geom_rbound[g] * 0.75))
             bounding = max(bounding, float(np.linalg.norm(data.geom_xpos[g] - com) + model.geom_rbound[g]))
     tensor = _inertia_tensor(model, data, inside, com, rb)
-    return DroneModel(path=path, body=model.body(body).name, body_id=body, mass=mass,
-                      inertia=np.diag(tensor).copy(), inertia_tensor=tensor, wrench=wrench, allocation=alloc,
-                      body_wrench=body_wrench, ctrl_min=lo, ctrl_max=hi, hover_ctrl=hover, max_thrust=max_thrust,
-                      arm_length=arm,
-                      radius=radius or arm, actuators=labels, convention=_convention(wrench),
-                      bounding_radius=bounding or radius or arm)
+    return DroneModel(
+        path=path,
+        body=model.body(body).name,
+        body_id=body,
+        mass=mass,
+        inertia=np.diag(tensor).copy(),
+        inertia_tensor=tensor,
+        wrench=wrench,
+        allocation=alloc,
+        body_wrench=body_wrench,
+        ctrl_min=lo,
+        ctrl_max=hi,
+        hover_ctrl=hover,
+        max_thrust=max_thrust,
+        arm_length=arm,
+        radius=radius or arm,
+        actuators=labels,
+        convention=_convention(wrench),
+        bounding_radius=bounding or radius or arm,
+    )
 
 
 def _free_body(model: mujoco.MjModel, path: Path) -> int:
@@ -132,8 +147,10 @@ def _free_body(model: mujoco.MjModel, path: Path) -> int:
     body = int(model.jnt_bodyid[free[0]])
     on_sites = sum(model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_SITE for a in range(model.nu))
     if model.nu != 4 or on_sites != 4:
-        raise DroneModelError(f"{path}: expected four motor actuators on sites (four rotors, or one thrust and "
-                              f"three moments), found {model.nu} actuators ({on_sites} on sites)")
+        raise DroneModelError(
+            f"{path}: expected four motor actuators on sites (four rotors, or one thrust and "
+            f"three moments), found {model.nu} actuators ({on_sites} on sites)"
+        )
     return body
 
 
@@ -146,15 +163,20 @@ def _actuator_wrenches(model, data, path, body, inside, com, rb):
         name = _label(model, "actuator", a)
         labels.append(model.actuator(a).name or f"actuator {a}")
         gain = float(model.actuator_gainprm[a, 0])
-        if model.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE or model.actuator_gaintype[a] != mujoco.mjtGain.mjGAIN_FIXED \
-                or model.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_NONE or gain == 0:
+        if (
+            model.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE
+            or model.actuator_gaintype[a] != mujoco.mjtGain.mjGAIN_FIXED
+            or model.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_NONE
+            or gain == 0
+        ):
             raise DroneModelError(f"{path}: {name} is not a plain motor (force = gear * ctrl)")
         site = int(model.actuator_trnid[a, 0])
         if model.actuator_trnid[a, 1] >= 0:
             raise DroneModelError(f"{path}: {name} has a refsite; expected a motor on a site of the drone")
         if not inside[model.site_bodyid[site]]:
-            raise DroneModelError(f"{path}: {name} acts on {_label(model, 'site', site)}, which is not on "
-                                  f"the drone's body")
+            raise DroneModelError(
+                f"{path}: {name} acts on {_label(model, 'site', site)}, which is not on the drone's body"
+            )
         gear = model.actuator_gear[a]
         rs = rb.T @ data.site_xmat[site].reshape(3, 3)  # site axes in the body frame
         force = gain * rs @ gear[:3]
@@ -163,7 +185,8 @@ def _actuator_wrenches(model, data, path, body, inside, com, rb):
             raise DroneModelError(
                 f"{path}: {name} has gear {gear.tolist()} on {_label(model, 'site', site)}: it pushes "
                 f"along body ({', '.join(f'{v:.2f}' for v in force / fn)}); expected (0 0 1 0 0 +-k) on a rotor "
-                f"site along the body z axis (thrust plus yaw torque), or a pure moment (0 0 0 a b c)")
+                f"site along the body z axis (thrust plus yaw torque), or a pure moment (0 0 0 a b c)"
+            )
         pos = rb.T @ (data.site_xpos[site] - com)
         wrench[:3, a] = force
         wrench[3:, a] = np.cross(pos, force) + gain * rs @ gear[3:]
@@ -188,8 +211,10 @@ def _check_rank(alloc: np.ndarray, lo: np.ndarray, hi: np.ndarray, path: Path) -
     scale = np.abs(full).max(axis=1, keepdims=True)
     rank = np.linalg.matrix_rank(full / np.where(scale > 0, scale, 1.0), tol=1e-6)
     if rank < 4:
-        raise DroneModelError(f"{path}: the actuators cannot produce independent thrust, roll, pitch and yaw "
-                              f"torques (rank {rank} < 4); check rotor positions and the signs of the yaw gears")
+        raise DroneModelError(
+            f"{path}: the actuators cannot produce independent thrust, roll, pitch and yaw "
+            f"torques (rank {rank} < 4); check rotor positions and the signs of the yaw gears"
+        )
 
 
 def _inertia_tensor(model, data, inside, com, rb) -> np.ndarray:

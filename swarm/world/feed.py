@@ -69,8 +69,9 @@ class PlanFeed:
         self.ahead = max(1, ahead)
         self._x = planner.states()
         pl = planner
-        self.initial = self._intervals([pl.t], [self._x], [pl.inputs()],
-                                       [(pl.t, self._x, pl.inputs(), pl.switching_input())])[0]
+        self.initial = self._intervals(
+            [pl.t], [self._x], [pl.inputs()], [(pl.t, self._x, pl.inputs(), pl.switching_input())]
+        )[0]
         self._chunk: list[Interval] = []
         self._left = count  # intervals the run still takes
 

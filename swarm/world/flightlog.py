@@ -50,7 +50,7 @@ class FlightLog:
         ref = sim._reference()  # at the logged time (sim.ref is one physics step old)
         e = np.linalg.norm(pos - ref.pos, axis=1)
         if sim.t >= sc.t_start:
-            self.err_sq += float((e ** 2).sum())
+            self.err_sq += float((e**2).sum())
             self.cnt += n
             self.err_max = max(self.err_max, float(e.max()))
             np.maximum(self.err_drone, e, out=self.err_drone)

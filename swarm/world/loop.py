@@ -100,8 +100,15 @@ class SwarmSim:
     the drones' positions in ``scene`` at the start; ``wind_rng``: the wind's random stream.
     """
 
-    def __init__(self, sc: Scenario, drone: DroneModel, planner: Planner, scene: Scene, start: np.ndarray,
-                 wind_rng: np.random.Generator):
+    def __init__(
+        self,
+        sc: Scenario,
+        drone: DroneModel,
+        planner: Planner,
+        scene: Scene,
+        start: np.ndarray,
+        wind_rng: np.random.Generator,
+    ):
         self.sc = sc
         self.drone = drone
         self.planner = planner
@@ -124,24 +131,37 @@ class SwarmSim:
         mujoco.mj_forward(self.model, self.data)
         self.takeoff = sc.takeoff_time if sc.start == "ground" else 0.0
         self.ground = pos0.copy()
-        self.t = sc.t_start - self.takeoff   # paper time
+        self.t = sc.t_start - self.takeoff  # paper time
         self._t0, self._dt, self._t_plan = sc.t_start - self.takeoff, sc.rates.physics_dt, sc.t_start - 1e-9
         self.step_count = 0
         self._yaw = np.zeros(self.n)
         # m < 3: p^(m+1..3) from a tracking differentiator on u, started at the first planner step
-        self._du = (InputDerivatives(5 - self.m, DERIVATIVE_BANDWIDTH, sc.rates.physics_dt, 3 * self.n)
-                    if self.m < 3 else None)
+        self._du = (
+            InputDerivatives(5 - self.m, DERIVATIVE_BANDWIDTH, sc.rates.physics_dt, 3 * self.n) if self.m < 3 else None
+        )
         self._du_on = False
-        self.disturbance = Disturbances(sc.disturbance, self.scene, self.data, self.drone, self.ctrl, sc.rates.physics_dt,
-                                        wind_rng)
-        acts = self.scene.actuators if self.scene.thrust_mode == "actuators" and not self.disturbance.motors \
-            else np.zeros((0, 4), dtype=int)  # else the ctrl goes through apply_thrusts or the motor model
+        self.disturbance = Disturbances(
+            sc.disturbance, self.scene, self.data, self.drone, self.ctrl, sc.rates.physics_dt, wind_rng
+        )
+        acts = (
+            self.scene.actuators
+            if self.scene.thrust_mode == "actuators" and not self.disturbance.motors
+            else np.zeros((0, 4), dtype=int)
+        )  # else the ctrl goes through apply_thrusts or the motor model
         # the ctrl goes to MuJoCo in Python: apply_thrusts in wrench mode (motors off; they write it themselves)
         self._apply_thrusts = len(acts) == 0 and not self.disturbance.motors
         self._disturbed = self.disturbance.on
         self._plain = self.takeoff == 0 and self._du is None  # references straight from the interval
-        self._track = self.tracker.on_data(self.data.qpos, self.data.qvel, self.data.xmat, self.state.qp,
-                                           self.state.qv, self.state.bodies, self.data.ctrl, acts)
+        self._track = self.tracker.on_data(
+            self.data.qpos,
+            self.data.qvel,
+            self.data.xmat,
+            self.state.qp,
+            self.state.qv,
+            self.state.bodies,
+            self.data.ctrl,
+            acts,
+        )
         self.feed: Feed = self._feed(0)
         self.plan: Interval = self.feed.initial
         self.contacts: list[tuple[float, int, str, str]] = []  # (t, drone, wall, wall geom): first touch of each pair
@@ -151,8 +171,13 @@ class SwarmSim:
 
     def _feed(self, ahead: int) -> PlanFeed:
         sc = self.sc
-        return PlanFeed(self.planner, taylor_matrices(self.m, sc.rates.physics_dt, self.k_plan + 1, sc.length_scale),
-                        sc.altitude, ahead=ahead, count=self._planner_steps())
+        return PlanFeed(
+            self.planner,
+            taylor_matrices(self.m, sc.rates.physics_dt, self.k_plan + 1, sc.length_scale),
+            sc.altitude,
+            ahead=ahead,
+            count=self._planner_steps(),
+        )
 
     def plan_ahead(self, ahead: int = PLAN_AHEAD) -> None:
         """Let the planner run ``ahead`` steps ahead of the physics (before the first step only;
@@ -190,14 +215,19 @@ class SwarmSim:
             tau = np.clip((self.t - (sc.t_start - self.takeoff)) / self.takeoff, 0, 1)
             start = sc.length_scale * self.plan.x[:, 0] + [0, 0, sc.altitude]
             dz = start - self.ground
-            return np.stack([self.ground + dz * s(tau), dz * s.deriv(1)(tau) / self.takeoff,
-                             dz * s.deriv(2)(tau) / self.takeoff ** 2, dz * s.deriv(3)(tau) / self.takeoff ** 3]), \
-                np.zeros(self.n)
+            return np.stack(
+                [
+                    self.ground + dz * s(tau),
+                    dz * s.deriv(1)(tau) / self.takeoff,
+                    dz * s.deriv(2)(tau) / self.takeoff**2,
+                    dz * s.deriv(3)(tau) / self.takeoff**3,
+                ]
+            ), np.zeros(self.n)
         # derivatives 0..3 of the agent's position at plan_t + tau, exact for the integrator chain:
         # p^(j)(t + tau) = sum_k p^(k)(t) tau^(k-j) / (k-j)!  under the held input p^(m) = u
         out = self.plan.refs[int(round((self.t - self.plan.t) / self._dt))]
         if self._du is not None and self._du_on:  # m < 3: rows m+1..3 were zero
-            out[m + 1:] = sc.length_scale * self._du.zeta[1:4 - m].reshape(3 - m, self.n, 3)
+            out[m + 1 :] = sc.length_scale * self._du.zeta[1 : 4 - m].reshape(3 - m, self.n, 3)
         return out, self._yaw
 
     # ------------------------------------------------------------------ stepping
@@ -262,8 +292,13 @@ def _crossed(qpos, qpx, prev_x, wall_x, hit, saturated, sat_steps) -> bool:
     return any_hit
 
 
-def simulate(sim: SwarmSim, log_dt: float | None = None, progress: bool = False, timeout: float | None = None,
-             observer: Observer | None = None) -> Flight:
+def simulate(
+    sim: SwarmSim,
+    log_dt: float | None = None,
+    progress: bool = False,
+    timeout: float | None = None,
+    observer: Observer | None = None,
+) -> Flight:
     """Run the whole scenario; collect logs, contacts, passages and metrics.
 
     ``log_dt``: s between the log's rows; the scenario's ``rates.log_dt`` unless given.
@@ -278,8 +313,7 @@ def simulate(sim: SwarmSim, log_dt: float | None = None, progress: bool = False,
         return _simulate(sim, log_dt, progress, timeout, observer)
 
 
-def _simulate(sim: SwarmSim, log_dt: float, progress: bool, timeout: float | None,
-              observer: Observer | None) -> Flight:
+def _simulate(sim: SwarmSim, log_dt: float, progress: bool, timeout: float | None, observer: Observer | None) -> Flight:
     sc = sim.sc
     total = sc.duration + sim.takeoff
     steps = int(round(total / sc.rates.physics_dt))
@@ -314,17 +348,23 @@ def _simulate(sim: SwarmSim, log_dt: float, progress: bool, timeout: float | Non
             if progress:
                 progress_bar((k + 1) / steps, t0, sc.name)
             if timeout is not None and time.perf_counter() - t0 > timeout:
-                raise TimeoutError(f"{sc.name}: the run exceeded its {timeout:g} s wall-time limit "
-                                   f"(at t = {sim.t:.2f} s of {sc.t_start + sc.duration:g} s)")
+                raise TimeoutError(
+                    f"{sc.name}: the run exceeded its {timeout:g} s wall-time limit "
+                    f"(at t = {sim.t:.2f} s of {sc.t_start + sc.duration:g} s)"
+                )
     wall = time.perf_counter() - t0
     arrays = log.arrays()
     ts = arrays["t"]
     star = desired_positions(sc.formation, sc.schedule, np.clip(ts, sc.t_start, None), 0)[0]
     arrays["ref_star"] = sc.length_scale * star + [0, 0, sc.altitude]
-    passages = passage_verdicts(walls, crossings, {w.name: [None if v is None else v[1] for v in inside[w.name]]
-                                                   for w in walls}, n)
-    return Flight(metrics=flight_metrics(sim, log, arrays, passages, sat_steps, steps, total, wall), log=arrays,
-                  mujoco_warnings=mjwarnings.line(sim.data))
+    passages = passage_verdicts(
+        walls, crossings, {w.name: [None if v is None else v[1] for v in inside[w.name]] for w in walls}, n
+    )
+    return Flight(
+        metrics=flight_metrics(sim, log, arrays, passages, sat_steps, steps, total, wall),
+        log=arrays,
+        mujoco_warnings=mjwarnings.line(sim.data),
+    )
 
 
 _crossed = compiled(_crossed)

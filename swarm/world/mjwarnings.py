@@ -13,8 +13,8 @@ import mujoco
 
 __all__ = ["install", "reset", "line"]
 
-_MESSAGES: list[str] = []   # the texts MuJoCo gave since the last reset (one per kind and run at most)
-_KEEP = 16                  # texts kept
+_MESSAGES: list[str] = []  # the texts MuJoCo gave since the last reset (one per kind and run at most)
+_KEEP = 16  # texts kept
 
 
 def _record(message: str) -> None:

@@ -44,8 +44,16 @@ def passage_verdicts(walls, times: dict, through: dict, n: int) -> tuple[Passage
         for op in w.openings:
             mine = [i for i in range(n) if ts[i] is not None and via[i] == op.name]
             only = len(w.openings) == 1
-            out.append(Passage(name=op.name, wall=w.name, passed=not blocked,
-                               crossing_times=tuple(None if ts[i] is None or not (only or i in mine)
-                                                    else round(ts[i], 4) for i in range(n)),
-                               through=tuple(mine), blocked=tuple(blocked)))
+            out.append(
+                Passage(
+                    name=op.name,
+                    wall=w.name,
+                    passed=not blocked,
+                    crossing_times=tuple(
+                        None if ts[i] is None or not (only or i in mine) else round(ts[i], 4) for i in range(n)
+                    ),
+                    through=tuple(mine),
+                    blocked=tuple(blocked),
+                )
+            )
     return tuple(out)

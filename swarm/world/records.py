@@ -29,11 +29,10 @@ class Passage:
     wall: str = _doc("the wall it is in")
     passed: bool = _doc("the wall let every drone through (through any of its openings)")
     crossing_times: tuple[float | None, ...] = _doc(
-        "s, per drone: when it crossed the wall's plane through this opening (None: not here)",
-        json="crossing_times_s")
+        "s, per drone: when it crossed the wall's plane through this opening (None: not here)", json="crossing_times_s"
+    )
     through: tuple[int, ...] = _doc("the drones that crossed the wall through this opening")
-    blocked: tuple[int, ...] = _doc("the drones the wall stopped (not through any of its openings)",
-                                    json="missed_by")
+    blocked: tuple[int, ...] = _doc("the drones the wall stopped (not through any of its openings)", json="missed_by")
 
 
 @dataclass(frozen=True)
@@ -44,8 +43,7 @@ class Contact:
     drone: int = _doc("the drone (agent index)")
     wall: str | None = field(default=None, metadata={"doc": "the wall it touched", "omit_none": True})
     geom: str | None = field(default=None, metadata={"doc": "the wall's geom it touched", "omit_none": True})
-    other_drone: int | None = field(default=None, metadata={"doc": "the other drone it touched",
-                                                            "omit_none": True})
+    other_drone: int | None = field(default=None, metadata={"doc": "the other drone it touched", "omit_none": True})
 
 
 class JsonRecord(Mapping):
@@ -79,7 +77,8 @@ class FlightMetrics(JsonRecord):
     drone_contacts: int = _doc("drone-drone pairs that touched (each pair counted once)")
     contacts: tuple[Contact, ...] = _doc("every first touch: wall ones first, then drone ones")
     min_wall_clearance_m: float | None = _doc(
-        "m, the least distance from a drone's hull to an opening's edge while in a wall (None: no walls)")
+        "m, the least distance from a drone's hull to an opening's edge while in a wall (None: no walls)"
+    )
     min_interagent_distance_m: float = _doc("m, the least distance between two drone centres")
     max_tracking_error_m: float = _doc("m, the largest distance of a drone from its reference after the start")
     rms_tracking_error_m: float = _doc("m, the RMS of that distance over the drones and the logged steps")
@@ -90,8 +89,7 @@ class FlightMetrics(JsonRecord):
     sim_time_s: float = _doc("s, simulated time (take-off included)")
     wall_time_s: float = _doc("s, wall-clock time of the loop")
     real_time_factor: float = _doc("simulated time over wall-clock time")
-    success: bool = _doc("no contact, every opening passed and the tracking error below "
-                         "success.max_tracking_error")
+    success: bool = _doc("no contact, every opening passed and the tracking error below success.max_tracking_error")
     disturbance: dict = _doc("each disturbance, on or off, and what it did (wind, motor, motor_faults, comm)")
 
 

@@ -60,16 +60,16 @@ class Scene:
     spec: mujoco.MjSpec
     model: mujoco.MjModel
     n_drones: int
-    drone_bodies: np.ndarray        # (N,) body ids
-    drone_qpos: np.ndarray          # (N,) qpos address of each free joint
-    drone_qvel: np.ndarray          # (N,) dof address
-    actuators: np.ndarray           # (N, 4) actuator ids
-    wall_of_geom: dict              # geom id -> wall name
-    geom_drone: np.ndarray          # (ngeom,) drone index of a geom or -1
+    drone_bodies: np.ndarray  # (N,) body ids
+    drone_qpos: np.ndarray  # (N,) qpos address of each free joint
+    drone_qvel: np.ndarray  # (N,) dof address
+    actuators: np.ndarray  # (N, 4) actuator ids
+    wall_of_geom: dict  # geom id -> wall name
+    geom_drone: np.ndarray  # (ngeom,) drone index of a geom or -1
     centroid_mocap: int
-    thrust_mode: str                # "actuators" or "wrench"
-    wrench: np.ndarray              # (6, 4) body-frame wrench per unit ctrl, torque about the body's COM
-    notes: tuple[str, ...] = ()     # one line where the world differs from the drone file (for the CLI)
+    thrust_mode: str  # "actuators" or "wrench"
+    wrench: np.ndarray  # (6, 4) body-frame wrench per unit ctrl, torque about the body's COM
+    notes: tuple[str, ...] = ()  # one line where the world differs from the drone file (for the CLI)
 
     def apply_thrusts(self, data: mujoco.MjData, f: np.ndarray) -> None:
         """Actuator ctrl f (N, 4) (rotor thrusts in newtons for per-rotor drones), clipped by the
@@ -78,8 +78,14 @@ class Scene:
             data.ctrl[self.actuators] = f
             return
         # the rotation from qpos: the configuration this mj_step will use (xmat is one step old)
-        _wrench_into(data.qpos, self.drone_qpos, self.drone_bodies, np.ascontiguousarray(f, dtype=float), self.wrench,
-                     data.xfrc_applied)
+        _wrench_into(
+            data.qpos,
+            self.drone_qpos,
+            self.drone_bodies,
+            np.ascontiguousarray(f, dtype=float),
+            self.wrench,
+            data.xfrc_applied,
+        )
 
 
 def _wrench_into(qpos, qadr, bodies, f, wrench, xfrc):
@@ -103,25 +109,46 @@ def _wrench_into(qpos, qadr, bodies, f, wrench, xfrc):
         b = bodies[i]
         for part in range(2):
             for row in range(3):
-                xfrc[b, 3 * part + row] = r[row, 0] * wb[3 * part] + r[row, 1] * wb[3 * part + 1] + \
-                    r[row, 2] * wb[3 * part + 2]
+                xfrc[b, 3 * part + row] = (
+                    r[row, 0] * wb[3 * part] + r[row, 1] * wb[3 * part + 1] + r[row, 2] * wb[3 * part + 2]
+                )
 
 
 def _materials(spec: mujoco.MjSpec) -> None:
-    spec.add_texture(name="skybox", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.55, 0.7, 0.9], rgb2=[0.1, 0.15, 0.25],
-                     width=512, height=512)
-    spec.add_texture(name="checker", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.22, 0.24, 0.28], rgb2=[0.32, 0.34, 0.38],
-                     width=512, height=512, mark=mujoco.mjtMark.mjMARK_EDGE, markrgb=[0.5, 0.5, 0.55])
+    spec.add_texture(
+        name="skybox",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.55, 0.7, 0.9],
+        rgb2=[0.1, 0.15, 0.25],
+        width=512,
+        height=512,
+    )
+    spec.add_texture(
+        name="checker",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.22, 0.24, 0.28],
+        rgb2=[0.32, 0.34, 0.38],
+        width=512,
+        height=512,
+        mark=mujoco.mjtMark.mjMARK_EDGE,
+        markrgb=[0.5, 0.5, 0.55],
+    )
     spec.add_material(name="floor", textures=["", "checker"], texrepeat=[1, 1], texuniform=True, reflectance=0.15)
     spec.add_material(name="wall", rgba=[0.78, 0.74, 0.68, 1])
     spec.add_material(name="side", rgba=[0.7, 0.72, 0.78, 0.12])
     spec.add_material(name="frame", rgba=[1.0, 0.55, 0.05, 1], emission=0.4)
 
 
-def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np.ndarray,
-                timestep: float = 0.002, thrust_mode: str = "auto", visual: bool = True) -> Scene:
+def build_scene(
+    corridor: Corridor | None,
+    drone_path: str | Path,
+    positions: np.ndarray,
+    timestep: float = 0.002,
+    thrust_mode: str = "auto",
+    visual: bool = True,
+) -> Scene:
     """Corridor + N drones (at ``positions`` (N, 3), level) compiled into a model.
 
     ``timestep``: s, the scenario's physics_dt. ``thrust_mode``: "actuators", "wrench", or
@@ -185,12 +212,21 @@ def build_scene(corridor: Corridor | None, drone_path: str | Path, positions: np
         nm = model.geom(g).name
         if nm in wall_names:
             wall_of_geom[g] = wall_names[nm]
-    return Scene(spec=spec, model=model, n_drones=n, drone_bodies=bodies,
-                 drone_qpos=np.array([model.jnt_qposadr[j] for j in free]),
-                 drone_qvel=np.array([model.jnt_dofadr[j] for j in free]), actuators=acts,
-                 wall_of_geom=wall_of_geom, geom_drone=geom_drone,
-                 centroid_mocap=int(model.body_mocapid[model.body("centroid").id]),
-                 thrust_mode=thrust_mode, wrench=np.ascontiguousarray(drone.body_wrench, dtype=float), notes=notes)
+    return Scene(
+        spec=spec,
+        model=model,
+        n_drones=n,
+        drone_bodies=bodies,
+        drone_qpos=np.array([model.jnt_qposadr[j] for j in free]),
+        drone_qvel=np.array([model.jnt_dofadr[j] for j in free]),
+        actuators=acts,
+        wall_of_geom=wall_of_geom,
+        geom_drone=geom_drone,
+        centroid_mocap=int(model.body_mocapid[model.body("centroid").id]),
+        thrust_mode=thrust_mode,
+        wrench=np.ascontiguousarray(drone.body_wrench, dtype=float),
+        notes=notes,
+    )
 
 
 def _add_corridor(spec: mujoco.MjSpec, corridor: Corridor | None, frames: bool) -> dict[str, str]:
@@ -199,8 +235,7 @@ def _add_corridor(spec: mujoco.MjSpec, corridor: Corridor | None, frames: bool) 
     wb = spec.worldbody
     sun = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
     wb.add_light(name="sun", type=sun, pos=[0, 0, 30], dir=[0.3, 0.2, -1], diffuse=[0.8, 0.8, 0.8], castshadow=True)
-    wb.add_light(name="fill", type=sun, pos=[0, 0, 30], dir=[-0.3, -0.2, -1], diffuse=[0.3, 0.3, 0.3],
-                 castshadow=False)
+    wb.add_light(name="fill", type=sun, pos=[0, 0, 30], dir=[-0.3, -0.2, -1], diffuse=[0.3, 0.3, 0.3], castshadow=False)
     plane, box = mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_BOX
     wall_names: dict[str, str] = {}
     if corridor is None:
@@ -208,16 +243,31 @@ def _add_corridor(spec: mujoco.MjSpec, corridor: Corridor | None, frames: bool) 
         return wall_names
     cx = (corridor.x_min + corridor.x_max) / 2
     lx = (corridor.x_max - corridor.x_min) / 2
-    wb.add_geom(name="corridor:floor", type=plane, size=[lx + 20, corridor.width / 2 + 20, FLOOR_GRID],
-                pos=[cx, 0, 0], material="floor")
+    wb.add_geom(
+        name="corridor:floor",
+        type=plane,
+        size=[lx + 20, corridor.width / 2 + 20, FLOOR_GRID],
+        pos=[cx, 0, 0],
+        material="floor",
+    )
     for sgn, part in ((1, "left"), (-1, "right")):
         nm = f"corridor:{part}"
-        wb.add_geom(name=nm, type=box, size=[lx, 0.05, corridor.height / 2],
-                    pos=[cx, sgn * (corridor.width / 2 + 0.05), corridor.height / 2], material="side")
+        wb.add_geom(
+            name=nm,
+            type=box,
+            size=[lx, 0.05, corridor.height / 2],
+            pos=[cx, sgn * (corridor.width / 2 + 0.05), corridor.height / 2],
+            material="side",
+        )
         wall_names[nm] = part + "-wall"
     if corridor.ceiling:
-        wb.add_geom(name="corridor:ceiling", type=box, size=[lx, corridor.width / 2, 0.05],
-                    pos=[cx, 0, corridor.height + 0.05], material="side")
+        wb.add_geom(
+            name="corridor:ceiling",
+            type=box,
+            size=[lx, corridor.width / 2, 0.05],
+            pos=[cx, 0, corridor.height + 0.05],
+            material="side",
+        )
         wall_names["corridor:ceiling"] = "ceiling"
     for wall in corridor.walls:
         for nm in _add_wall(spec, corridor, wall, frames=frames):
@@ -308,12 +358,14 @@ def _without_visuals(child: mujoco.MjSpec) -> None:
     """Delete the drone's visual-only geoms (contype = conaffinity = 0, no fluid ellipsoid) if
     the bodies' masses and inertias stay exactly what they were; else keep every geom (a file
     whose visual geoms carry mass would otherwise fly differently)."""
+
     def inertia(sp: mujoco.MjSpec):
         m = sp.compile()
         return [getattr(m, f).copy() for f in ("body_mass", "body_inertia", "body_ipos", "body_iquat")]
 
     def visual_only(sp: mujoco.MjSpec) -> list:
         return [g for g in sp.geoms if g.contype == 0 and g.conaffinity == 0 and g.fluid_ellipsoid == 0]
+
     gone = visual_only(child)
     if not gone:
         return
@@ -353,8 +405,12 @@ def _drone_actuators(model: mujoco.MjModel, body_drone: np.ndarray, n: int) -> n
 # the air: the drone file's own <option> values, carried into the world (attach would drop them)
 FLUID_OPTIONS = ("density", "viscosity", "wind")
 # MJCF keywords of the enumerated options, by value
-_OPTION_WORDS = {"integrator": ("Euler", "RK4", "implicit", "implicitfast"), "cone": ("pyramidal", "elliptic"),
-                 "solver": ("PGS", "CG", "Newton"), "jacobian": ("dense", "sparse", "auto")}
+_OPTION_WORDS = {
+    "integrator": ("Euler", "RK4", "implicit", "implicitfast"),
+    "cone": ("pyramidal", "elliptic"),
+    "solver": ("PGS", "CG", "Newton"),
+    "jacobian": ("dense", "sparse", "auto"),
+}
 
 
 def _adopt_options(spec: mujoco.MjSpec, child: mujoco.MjSpec, drone: str) -> tuple[str, ...]:
@@ -393,12 +449,21 @@ def _add_wall(spec: mujoco.MjSpec, corridor: Corridor, wall: Wall, frames: bool 
     for k, p in enumerate(wall_pieces(wall, -corridor.width / 2, corridor.width / 2, corridor.height)):
         nm = f"wall:{wall.name}:{k}"
         if p.flat:
-            wb.add_geom(name=nm, type=mujoco.mjtGeom.mjGEOM_BOX, size=[half_t, (p.y1 - p.y0) / 2, (p.t0 - p.b0) / 2],
-                        pos=[wall.x, (p.y0 + p.y1) / 2, (p.b0 + p.t0) / 2], material="wall")
+            wb.add_geom(
+                name=nm,
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[half_t, (p.y1 - p.y0) / 2, (p.t0 - p.b0) / 2],
+                pos=[wall.x, (p.y0 + p.y1) / 2, (p.b0 + p.t0) / 2],
+                material="wall",
+            )
         else:
             yz = p.corners()
-            spec.add_mesh(name=nm, uservert=np.vstack([np.column_stack([np.full(len(yz), x), yz])
-                                                       for x in (-half_t, half_t)]).ravel().tolist())
+            spec.add_mesh(
+                name=nm,
+                uservert=np.vstack([np.column_stack([np.full(len(yz), x), yz]) for x in (-half_t, half_t)])
+                .ravel()
+                .tolist(),
+            )
             wb.add_geom(name=nm, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=nm, pos=[wall.x, 0, 0], material="wall")
         names.append(nm)
     for op in wall.openings if frames else ():  # visual frame on the exact opening outline
@@ -406,8 +471,15 @@ def _add_wall(spec: mujoco.MjSpec, corridor: Corridor, wall: Wall, frames: bool 
         for j in range(4):
             (ya, za), (yb, zb) = poly[j], poly[(j + 1) % 4]
             x = wall.x - half_t - 0.01
-            wb.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[x, ya, za, x, yb, zb],
-                        size=[0.03, 0, 0], material="frame", contype=0, conaffinity=0, group=1)
+            wb.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                fromto=[x, ya, za, x, yb, zb],
+                size=[0.03, 0, 0],
+                material="frame",
+                contype=0,
+                conaffinity=0,
+                group=1,
+            )
     return names
 
 

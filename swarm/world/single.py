@@ -22,10 +22,19 @@ from .tracker import Reference, Tracker, TrackerGains, test_reference
 
 __all__ = ["fly_single"]
 
-def fly_single(drone_path, kind: str, speed: float, duration: float, physics_dt: float = 0.002,
-               gains: TrackerGains | None = None, start_ctrl: np.ndarray | None = None,
-               thrust_mode: str = "actuators", disturbance: Disturbance | None = None,
-               seed: int = 0) -> tuple[dict, dict]:
+
+def fly_single(
+    drone_path,
+    kind: str,
+    speed: float,
+    duration: float,
+    physics_dt: float = 0.002,
+    gains: TrackerGains | None = None,
+    start_ctrl: np.ndarray | None = None,
+    thrust_mode: str = "actuators",
+    disturbance: Disturbance | None = None,
+    seed: int = 0,
+) -> tuple[dict, dict]:
     """Fly one drone on a test reference; returns (metrics, log).
 
     ``disturbance``: wind and motors as in a scenario (motor faults name drone 0; time is the
@@ -40,11 +49,23 @@ def fly_single(drone_path, kind: str, speed: float, duration: float, physics_dt:
     tracker = Tracker(drone, 1, gains)
     st = DroneState(scene)
     mujoco.mj_forward(model, data)
-    motors = (Motors(disturbance, 1, drone.hover_ctrl, physics_dt)
-              if disturbance.motor_tau > 0 or disturbance.motor_faults else None)
-    wind = (WindField(disturbance.wind, drag_model(drone, float(model.opt.density), float(model.opt.viscosity),
-                                                   disturbance.wind), model, physics_dt, 1, stream(seed, "wind"))
-            if disturbance.wind.enabled else None)
+    motors = (
+        Motors(disturbance, 1, drone.hover_ctrl, physics_dt)
+        if disturbance.motor_tau > 0 or disturbance.motor_faults
+        else None
+    )
+    wind = (
+        WindField(
+            disturbance.wind,
+            drag_model(drone, float(model.opt.density), float(model.opt.viscosity), disturbance.wind),
+            model,
+            physics_dt,
+            1,
+            stream(seed, "wind"),
+        )
+        if disturbance.wind.enabled
+        else None
+    )
     qp, qv = st.qp.astype(np.int64), st.qv.astype(np.int64)
     bodies = scene.drone_bodies.astype(np.int64)
     steps = int(round(duration / physics_dt))
@@ -60,8 +81,9 @@ def fly_single(drone_path, kind: str, speed: float, duration: float, physics_dt:
     with single_blas_thread():
         for k in range(steps):
             pos, vel, rot, om = st.read(data)
-            ref = Reference(pos=pos_r[k][None], vel=vel_r[k][None], acc=acc_r[k][None], jerk=jerk_r[k][None],
-                            yaw=np.zeros(1))
+            ref = Reference(
+                pos=pos_r[k][None], vel=vel_r[k][None], acc=acc_r[k][None], jerk=jerk_r[k][None], yaw=np.zeros(1)
+            )
             f = tracker(pos, vel, rot, om, ref)
             if start_ctrl is not None and k < 50:
                 f = start_ctrl[None]
@@ -81,11 +103,19 @@ def fly_single(drone_path, kind: str, speed: float, duration: float, physics_dt:
     wall = time.perf_counter() - t0
     err = np.linalg.norm(logs["pos"] - logs["ref"], axis=1)
     settle = t > 1.0 if kind != "hover" else t >= 0
-    metrics = {"trajectory": kind, "drone": str(drone.path), "speed_m_s": speed, "duration_s": duration,
-               "rms_error_m": float(np.sqrt(np.mean(err[settle] ** 2))), "max_error_m": float(err[settle].max()),
-               "max_tilt_deg": float(tilt.max()), "saturation_fraction": sat / steps,
-               "real_time_factor": duration / wall, "finite": bool(np.isfinite(logs["pos"]).all()),
-               "mujoco_warnings": sum(int(w.number) for w in data.warning) - warn0}
+    metrics = {
+        "trajectory": kind,
+        "drone": str(drone.path),
+        "speed_m_s": speed,
+        "duration_s": duration,
+        "rms_error_m": float(np.sqrt(np.mean(err[settle] ** 2))),
+        "max_error_m": float(err[settle].max()),
+        "max_tilt_deg": float(tilt.max()),
+        "saturation_fraction": sat / steps,
+        "real_time_factor": duration / wall,
+        "finite": bool(np.isfinite(logs["pos"]).all()),
+        "mujoco_warnings": sum(int(w.number) for w in data.warning) - warn0,
+    }
     log = {"t": t, "pos": logs["pos"], "vel": logs["vel"], "ref": logs["ref"], "ctrl": ctrl_log, "tilt_deg": tilt}
     if motors is not None:
         log["ctrl_delivered"] = delivered_log

@@ -34,11 +34,11 @@ GRAVITY = 9.81
 
 @dataclass(frozen=True)
 class TrackerGains:
-    pos_bandwidth: float = 3.0     # rad/s
+    pos_bandwidth: float = 3.0  # rad/s
     pos_damping: float = 1.0
-    att_bandwidth: float = 30.0    # rad/s
+    att_bandwidth: float = 30.0  # rad/s
     att_damping: float = 0.9
-    max_tilt_deg: float = 70.0     # deg, limit on the commanded thrust direction
+    max_tilt_deg: float = 70.0  # deg, limit on the commanded thrust direction
 
 
 @dataclass
@@ -55,9 +55,9 @@ class Reference:
 class Tracker:
     def __init__(self, drone: DroneModel, n: int, gains: TrackerGains = TrackerGains()):
         self.drone, self.n, self.gains = drone, n, gains
-        self.kp = gains.pos_bandwidth ** 2
+        self.kp = gains.pos_bandwidth**2
         self.kd = 2 * gains.pos_damping * gains.pos_bandwidth
-        self.kR = drone.inertia * gains.att_bandwidth ** 2
+        self.kR = drone.inertia * gains.att_bandwidth**2
         self.kw = drone.inertia * 2 * gains.att_damping * gains.att_bandwidth
         self.alloc_inv = np.linalg.inv(drone.allocation)
         self.fmin, self.fmax = drone.ctrl_min.astype(float), drone.ctrl_max.astype(float)
@@ -72,17 +72,43 @@ class Tracker:
 
         Per-rotor models: rotor thrusts in newtons; other models: ctrl in the actuators' units."""
         dm = self.drone
-        _track(np.ascontiguousarray(pos, dtype=float), np.ascontiguousarray(vel, dtype=float),
-               np.ascontiguousarray(rot, dtype=float), np.ascontiguousarray(omega, dtype=float),
-               np.ascontiguousarray(ref.pos, dtype=float), np.ascontiguousarray(ref.vel, dtype=float),
-               np.ascontiguousarray(ref.acc, dtype=float), np.ascontiguousarray(ref.jerk, dtype=float),
-               np.ascontiguousarray(ref.yaw, dtype=float), float(dm.mass), self.J,
-               float(self.kp), float(self.kd), self.kR, self.kw, float(self.tan_tilt), float(self.acc_max), self.alloc_inv,
-               self.fmin, self.fmax, self._f, self.saturated)
+        _track(
+            np.ascontiguousarray(pos, dtype=float),
+            np.ascontiguousarray(vel, dtype=float),
+            np.ascontiguousarray(rot, dtype=float),
+            np.ascontiguousarray(omega, dtype=float),
+            np.ascontiguousarray(ref.pos, dtype=float),
+            np.ascontiguousarray(ref.vel, dtype=float),
+            np.ascontiguousarray(ref.acc, dtype=float),
+            np.ascontiguousarray(ref.jerk, dtype=float),
+            np.ascontiguousarray(ref.yaw, dtype=float),
+            float(dm.mass),
+            self.J,
+            float(self.kp),
+            float(self.kd),
+            self.kR,
+            self.kw,
+            float(self.tan_tilt),
+            float(self.acc_max),
+            self.alloc_inv,
+            self.fmin,
+            self.fmax,
+            self._f,
+            self.saturated,
+        )
         return self._f.copy()
 
-    def on_data(self, qpos: np.ndarray, qvel: np.ndarray, xmat: np.ndarray, qp: np.ndarray, qv: np.ndarray,
-                bodies: np.ndarray, ctrl: np.ndarray, actuators: np.ndarray):
+    def on_data(
+        self,
+        qpos: np.ndarray,
+        qvel: np.ndarray,
+        xmat: np.ndarray,
+        qp: np.ndarray,
+        qv: np.ndarray,
+        bodies: np.ndarray,
+        ctrl: np.ndarray,
+        actuators: np.ndarray,
+    ):
         """A function ``f(ref, yaw)`` that runs the cascade on MjData's arrays in one compiled call.
 
         ``qpos``, ``qvel``, ``xmat``, ``ctrl``: MjData's own arrays (views, kept); ``qp`` (N, 3+)
@@ -97,12 +123,22 @@ class Tracker:
         idx[:, 0:3], idx[:, 3:9], idx[:, 9] = np.asarray(qp)[:, :3], qv, bodies
         if len(acts):
             idx[:, 10:14] = acts
-        prm = np.concatenate([[dm.mass, self.kp, self.kd, self.tan_tilt, self.acc_max], self.J.ravel(), self.kR,
-                              self.kw, self.alloc_inv.ravel(), self.fmin, self.fmax]).astype(float)
+        prm = np.concatenate(
+            [
+                [dm.mass, self.kp, self.kd, self.tan_tilt, self.acc_max],
+                self.J.ravel(),
+                self.kR,
+                self.kw,
+                self.alloc_inv.ravel(),
+                self.fmin,
+                self.fmax,
+            ]
+        ).astype(float)
         out, sat, write = self._f, self.saturated, len(acts) > 0
 
         def run(ref: np.ndarray, yaw: np.ndarray) -> None:
             track_from_data(qpos, qvel, xmat, ctrl, ref, yaw, idx, prm, out, sat, write)
+
         return run
 
     @property
@@ -128,9 +164,30 @@ def track_from_data(qpos, qvel, xmat, ctrl, ref, yaw, idx, prm, out, saturated, 
             omega[i, a] = qvel[idx[i, 6 + a]]
         for a in range(9):
             rot[i, a // 3, a % 3] = xmat[idx[i, 9], a]
-    _track(pos, vel, rot, omega, ref[0], ref[1], ref[2], ref[3], yaw, prm[0], prm[5:14].reshape((3, 3)), prm[1],
-           prm[2], prm[14:17], prm[17:20], prm[3], prm[4], prm[20:36].reshape((4, 4)), prm[36:40], prm[40:44],
-           out, saturated)
+    _track(
+        pos,
+        vel,
+        rot,
+        omega,
+        ref[0],
+        ref[1],
+        ref[2],
+        ref[3],
+        yaw,
+        prm[0],
+        prm[5:14].reshape((3, 3)),
+        prm[1],
+        prm[2],
+        prm[14:17],
+        prm[17:20],
+        prm[3],
+        prm[4],
+        prm[20:36].reshape((4, 4)),
+        prm[36:40],
+        prm[40:44],
+        out,
+        saturated,
+    )
     if write:
         for i in range(n):
             for a in range(4):
@@ -151,8 +208,30 @@ def _max_scale(base, delta, lo, hi):
     return max(s, 0.0)
 
 
-def _track(pos, vel, rot, omega, rpos, rvel, racc, rjerk, yaw, mass, inertia, kp, kd, kR, kw, tan_tilt, acc_max,
-           ai, fmin, fmax, out, saturated):
+def _track(
+    pos,
+    vel,
+    rot,
+    omega,
+    rpos,
+    rvel,
+    racc,
+    rjerk,
+    yaw,
+    mass,
+    inertia,
+    kp,
+    kd,
+    kR,
+    kw,
+    tan_tilt,
+    acc_max,
+    ai,
+    fmin,
+    fmax,
+    out,
+    saturated,
+):
     """The cascade for each drone (compiled: the loop over drones costs ~0.1 us a drone)."""
     acc = np.empty(3)
     zb = np.empty(3)
@@ -244,7 +323,7 @@ def test_reference(kind: str, t: np.ndarray, speed: float, start: np.ndarray):
         radius = 2.0
         w = speed / radius
         # phase: a 2 s spin-up of the rate (ph = w t^2 / 4), then constant rate w
-        ph = np.where(t < 2, w * t ** 2 / 4.0, w * (t - 1.0))
+        ph = np.where(t < 2, w * t**2 / 4.0, w * (t - 1.0))
         dph = np.where(t < 2, w * t / 2.0, w)
         ddph = np.where(t < 2, w / 2.0, 0.0)
         if kind == "circle":
@@ -252,20 +331,20 @@ def test_reference(kind: str, t: np.ndarray, speed: float, start: np.ndarray):
             pos[:, 0] += radius * (c - 1)
             pos[:, 1] += radius * s
             vel[:, 0], vel[:, 1] = -radius * s * dph, radius * c * dph
-            acc[:, 0] = -radius * (c * dph ** 2 + s * ddph)
-            acc[:, 1] = radius * (-s * dph ** 2 + c * ddph)
-            jerk[:, 0] = radius * s * dph ** 3
-            jerk[:, 1] = -radius * c * dph ** 3
+            acc[:, 0] = -radius * (c * dph**2 + s * ddph)
+            acc[:, 1] = radius * (-s * dph**2 + c * ddph)
+            jerk[:, 0] = radius * s * dph**3
+            jerk[:, 1] = -radius * c * dph**3
         else:  # Gerono lemniscate x = R sin(ph), y = R/2 sin(2 ph); peak speed ~ R w
             s1, c1 = np.sin(ph), np.cos(ph)
             s2, c2 = np.sin(2 * ph), np.cos(2 * ph)
             pos[:, 0] += radius * s1
             pos[:, 1] += radius / 2 * s2
             vel[:, 0], vel[:, 1] = radius * c1 * dph, radius * c2 * dph
-            acc[:, 0] = radius * (-s1 * dph ** 2 + c1 * ddph)
-            acc[:, 1] = radius * (-2 * s2 * dph ** 2 + c2 * ddph)
-            jerk[:, 0] = -radius * c1 * dph ** 3
-            jerk[:, 1] = -4 * radius * c2 * dph ** 3
+            acc[:, 0] = radius * (-s1 * dph**2 + c1 * ddph)
+            acc[:, 1] = radius * (-2 * s2 * dph**2 + c2 * ddph)
+            jerk[:, 0] = -radius * c1 * dph**3
+            jerk[:, 1] = -4 * radius * c2 * dph**3
     elif kind != "hover":
         raise ValueError(f"unknown trajectory {kind!r}")
     return pos, vel, acc, jerk

@@ -25,8 +25,8 @@ from .corridor import Opening, Wall
 
 __all__ = ["Piece", "opening_polygon", "wall_pieces"]
 
-_EPS = 1e-9      # m: breakpoints closer than this are one
-_THIN = 1e-6     # m: a piece thinner than this everywhere is left out (no drone passes a micron)
+_EPS = 1e-9  # m: breakpoints closer than this are one
+_THIN = 1e-6  # m: a piece thinner than this everywhere is left out (no drone passes a micron)
 
 
 def opening_polygon(op: Opening) -> np.ndarray:
@@ -87,7 +87,7 @@ def _breakpoints(polys, y_lo: float, y_hi: float, height: float) -> list[float]:
             for z in (0.0, height):  # where an edge meets the floor or the top
                 if (p[1] - z) * (q[1] - z) < 0:
                     ys.append(p[0] + (z - p[1]) / (q[1] - p[1]) * (q[0] - p[0]))
-            for other in polys[k + 1:]:
+            for other in polys[k + 1 :]:
                 for a, b in _edges(other):
                     y = _cross_y(p, q, a, b)
                     if y is not None:
@@ -144,14 +144,20 @@ def _keep(pieces: list, p: Piece) -> None:
 
 def _merged(pieces: list[Piece]) -> list[Piece]:
     """Join a piece to one in the next slab that continues both its edges (same lines)."""
+
     def slope(z0, z1, p):
         return (z1 - z0) / (p.y1 - p.y0)
+
     out: list[Piece] = []
     for p in pieces:
         for k, q in enumerate(out):
-            if abs(q.y1 - p.y0) <= _EPS and abs(q.b1 - p.b0) <= _EPS and abs(q.t1 - p.t0) <= _EPS \
-                    and abs(slope(q.b0, q.b1, q) - slope(p.b0, p.b1, p)) < 1e-9 \
-                    and abs(slope(q.t0, q.t1, q) - slope(p.t0, p.t1, p)) < 1e-9:
+            if (
+                abs(q.y1 - p.y0) <= _EPS
+                and abs(q.b1 - p.b0) <= _EPS
+                and abs(q.t1 - p.t0) <= _EPS
+                and abs(slope(q.b0, q.b1, q) - slope(p.b0, p.b1, p)) < 1e-9
+                and abs(slope(q.t0, q.t1, q) - slope(p.t0, p.t1, p)) < 1e-9
+            ):
                 out[k] = Piece(q.y0, p.y1, q.b0, p.b1, q.t0, p.t1)
                 break
         else:

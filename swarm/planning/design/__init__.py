@@ -55,16 +55,35 @@ from .report import _assemble
 from .timing import _min_duration as _min_duration  # the tests check its closed form
 from .timing import _NoRoom, _Timing
 
-__all__ = ["DroneLimits", "DesignError", "OpeningFit", "Design", "design_maneuver", "GRAVITY", "SETTLE_END",
-           "SETTLE_TIME", "MAX_MANEUVER"]
+__all__ = [
+    "DroneLimits",
+    "DesignError",
+    "OpeningFit",
+    "Design",
+    "design_maneuver",
+    "GRAVITY",
+    "SETTLE_END",
+    "SETTLE_TIME",
+    "MAX_MANEUVER",
+]
 
 SHORTEN_WEIGHTS = (1.0, 10.0, 100.0)
 MAX_MANEUVER = 3600.0  # s, the longest maneuver a design may give (the scenario's bound on duration)  # tried in turn on the shapes either side of a gap too short to reshape in
 
 
-def design_maneuver(fm: FollowerMatrix, corridor, limits: DroneLimits, *, speed: float, margin: float,
-                    start_translation, t_start: float = 0.0, length_scale: float = 1.0, altitude: float = 0.0,
-                    smoothness: int = 4) -> Design:
+def design_maneuver(
+    fm: FollowerMatrix,
+    corridor,
+    limits: DroneLimits,
+    *,
+    speed: float,
+    margin: float,
+    start_translation,
+    t_start: float = 0.0,
+    length_scale: float = 1.0,
+    altitude: float = 0.0,
+    smoothness: int = 4,
+) -> Design:
     """Keyframes (a = 1, Q = I, g_l and b') that carry ``fm``'s formation through every wall of
     ``corridor`` within ``limits``, cruising at ``speed`` (m/s, at most ``limits.max_speed``) with
     ``margin`` (m) beyond the drone's radius; raises :class:`DesignError` naming the wall or opening
@@ -74,8 +93,10 @@ def design_maneuver(fm: FollowerMatrix, corridor, limits: DroneLimits, *, speed:
     delta = limits.min_distance(margin)
     _nominal_is_apart(fr, delta, length_scale)
     walls, ops = _walls(corridor, limits, margin)
-    zone = [(w.x - w.thickness / 2 - limits.radius - margin, w.x + w.thickness / 2 + limits.radius + margin)
-            for _, w in walls]
+    zone = [
+        (w.x - w.thickness / 2 - limits.radius - margin, w.x + w.thickness / 2 + limits.radius + margin)
+        for _, w in walls
+    ]
     members, merged_for = [[k] for k in range(len(walls))], None
     shorten: dict[int, float] = {}  # wall -> weight of the length of its group's shape
     while True:
@@ -93,35 +114,44 @@ def design_maneuver(fm: FollowerMatrix, corridor, limits: DroneLimits, *, speed:
             break
         except _NoRoom as exc:
             k = exc.k
-            near = {"start": groups[0].walls, "end": groups[-1].walls}.get(exc.where) \
-                or groups[k - 2].walls + groups[k - 1].walls
+            near = {"start": groups[0].walls, "end": groups[-1].walls}.get(exc.where) or groups[k - 2].walls + groups[
+                k - 1
+            ].walls
             now = max(shorten.get(w, 0.0) for w in near)
             if now < SHORTEN_WEIGHTS[-1]:  # first: shorter shapes either side of the gap
                 shorten.update({w: min(v for v in SHORTEN_WEIGHTS if v > now) for w in near})
                 continue
             _no_room(exc, walls, groups, fr, corridor)  # then: refused at the start or the end
-            merged_for = (groups[k - 2].walls[-1], groups[k - 1].walls[0], exc.detail)  # merge groups k-1 and k (1-based) and fit again
-            members = members[:k - 2] + [members[k - 2] + members[k - 1]] + members[k:]
+            merged_for = (
+                groups[k - 2].walls[-1],
+                groups[k - 1].walls[0],
+                exc.detail,
+            )  # merge groups k-1 and k (1-based) and fit again
+            members = members[: k - 2] + [members[k - 2] + members[k - 1]] + members[k:]
     _within_duration(events, asked)
     if speed < asked:
         timing.notes.insert(0, f"cruises at {speed:g} m/s, the agents' speed limit, not the {asked:g} m/s asked")
     return _assemble(fm, fr, groups, walls, events, timing, limits, speed, margin, delta, t_start, smoothness)
 
 
-
 def _within_duration(events, speed: float) -> None:
     """Refuse a maneuver (from rest, through every wall, to rest) that lasts over ``MAX_MANEUVER``."""
     total = sum(2 * (b.X - a.X) / (a.v + b.v) for a, b in zip(events, events[1:])) + SETTLE_END
     if not total <= MAX_MANEUVER:
-        raise DesignError("maneuver.speed", f"{speed:g} m/s makes a maneuver of {total:.4g} s, over the "
-                                            f"{MAX_MANEUVER:g} s a scenario may last: give a higher speed")
+        raise DesignError(
+            "maneuver.speed",
+            f"{speed:g} m/s makes a maneuver of {total:.4g} s, over the "
+            f"{MAX_MANEUVER:g} s a scenario may last: give a higher speed",
+        )
 
 
 def _walls(corridor, limits: DroneLimits, margin: float):
     """The walls in corridor order (original index, wall) and each one's usable shrunk openings."""
     if corridor is None or not corridor.walls:
-        raise DesignError("world.corridor", "has no walls with openings: nothing to design "
-                                            "(give [[world.corridor.wall]] tables, or keyframes)")
+        raise DesignError(
+            "world.corridor",
+            "has no walls with openings: nothing to design (give [[world.corridor.wall]] tables, or keyframes)",
+        )
     walls = sorted(enumerate(corridor.walls), key=lambda iw: iw[1].x)
     ops = []
     for wi, w in walls:
@@ -132,33 +162,40 @@ def _walls(corridor, limits: DroneLimits, margin: float):
         if not usable:
             o = max(shrunk, key=lambda o: min(o.half_w, o.half_h))
             need = 2 * (o.raw.width / 2 - o.half_w)
-            raise DesignError(f"world.corridor.wall[{wi}].opening[{o.index}]",
-                              f"opening {o.name!r} ({o.raw.width:g} m x {o.raw.height:g} m) is too small for one "
-                              f"drone: it needs at least {need:.2f} m each way (the drone's collision diameter "
-                              f"{2 * limits.radius:.2f} m plus twice the margin {margin:g} m)")
+            raise DesignError(
+                f"world.corridor.wall[{wi}].opening[{o.index}]",
+                f"opening {o.name!r} ({o.raw.width:g} m x {o.raw.height:g} m) is too small for one "
+                f"drone: it needs at least {need:.2f} m each way (the drone's collision diameter "
+                f"{2 * limits.radius:.2f} m plus twice the margin {margin:g} m)",
+            )
         ops.append(usable)
     return walls, ops
 
 
 def _too_close(walls, first: int, second: int, detail: str) -> DesignError:
     (_, a), (ib, b) = walls[first], walls[second]
-    return DesignError(f"world.corridor.wall[{ib}].x",
-                       f"walls {a.name!r} (x = {a.x:g} m) and {b.name!r} (x = {b.x:g} m) are too close for the "
-                       f"formation to reshape between them even at low speed ({detail}), and no one shape fits "
-                       "both openings")
+    return DesignError(
+        f"world.corridor.wall[{ib}].x",
+        f"walls {a.name!r} (x = {a.x:g} m) and {b.name!r} (x = {b.x:g} m) are too close for the "
+        f"formation to reshape between them even at low speed ({detail}), and no one shape fits "
+        "both openings",
+    )
 
 
 def _no_room(exc: _NoRoom, walls, groups: list[_Group], fr: _Frame, corridor) -> None:
     """Refuse where merging walls cannot help: no room at the start or at the end."""
     if exc.where == "start":
         wi, w = walls[groups[0].walls[0]]
-        raise DesignError(f"world.corridor.wall[{wi}].x",
-                          f"wall {w.name!r} at x = {w.x:g} m is too close to the formation's start (its front agent "
-                          f"starts at x = {fr.x0 + fr.R[:, 0].max():.2f} m) to reshape for {groups[0].openings[0].name!r}, "
-                          "even at low speed: move the wall or maneuver.start_translation")
+        raise DesignError(
+            f"world.corridor.wall[{wi}].x",
+            f"wall {w.name!r} at x = {w.x:g} m is too close to the formation's start (its front agent "
+            f"starts at x = {fr.x0 + fr.R[:, 0].max():.2f} m) to reshape for {groups[0].openings[0].name!r}, "
+            "even at low speed: move the wall or maneuver.start_translation",
+        )
     if exc.where == "end":
         wi, w = walls[groups[-1].walls[-1]]
-        raise DesignError("world.corridor.x_max",
-                          f"the corridor ends at x = {corridor.x_max:g} m, too soon after wall {w.name!r} "
-                          f"(x = {w.x:g} m) for the formation to return to its nominal shape and stop, even at low speed")
-
+        raise DesignError(
+            "world.corridor.x_max",
+            f"the corridor ends at x = {corridor.x_max:g} m, too soon after wall {w.name!r} "
+            f"(x = {w.x:g} m) for the formation to return to its nominal shape and stop, even at low speed",
+        )

@@ -15,14 +15,14 @@ SCP_ITERATIONS = 12
 
 @dataclass
 class _Group:
-    walls: list[int]                       # indices into the sorted wall list
-    openings: list[_Opening]               # one per wall
+    walls: list[int]  # indices into the sorted wall list
+    openings: list[_Opening]  # one per wall
     t_goal: float = 0.0
     t_best: float = 0.0
-    point: np.ndarray | None = None        # (2,) m, the LP's point (y, z), set by _choose_openings
-    M: np.ndarray | None = None            # (3, 3), the fitted shape, set by _fit_shapes
-    d: np.ndarray | None = None            # (3,) m
-    shorten: float = 0.0                   # weight of its length along x in the fit (close walls)
+    point: np.ndarray | None = None  # (2,) m, the LP's point (y, z), set by _choose_openings
+    M: np.ndarray | None = None  # (3, 3), the fitted shape, set by _fit_shapes
+    d: np.ndarray | None = None  # (3,) m
+    shorten: float = 0.0  # weight of its length along x in the fit (close walls)
 
 
 def _choose_openings(group: _Group, walls_ops: list[list[_Opening]], cap: float) -> None:
@@ -56,15 +56,17 @@ def _fit_shapes(fr: _Frame, groups: list[_Group], delta: float) -> None:
     base = [Z[owner[j]] @ r.T <= b for j, (r, b) in enumerate(rows)] + [Z[:, 9] == 0]
     # the centroid's pull: to the opening's centre (the LP's point for walls that share a shape)
     aim = [np.array([g.openings[0].y, g.openings[0].z]) if len(g.openings) == 1 else g.point for g in groups]
-    obj = sum(cp.sum_squares(Z[k, :9] - eye) + 1e-4 / extent ** 2 * cp.sum_squares(cent @ Z[k] - aim[k])
-              for k in range(len(groups)))
+    obj = sum(
+        cp.sum_squares(Z[k, :9] - eye) + 1e-4 / extent**2 * cp.sum_squares(cent @ Z[k] - aim[k])
+        for k in range(len(groups))
+    )
     short = [k for k, g in enumerate(groups) if g.shorten > 0]
     if short:
         ends = cp.Variable((K, 2))  # the shortened groups' least and largest x
         length = max(float(np.ptp(fr.R[:, 0])), 1.0)
         for k in short:
             base += [fr.R @ Z[k, 0:3] >= ends[k, 0], fr.R @ Z[k, 0:3] <= ends[k, 1]]
-            obj += groups[k].shorten / length ** 2 * cp.square(ends[k, 1] - ends[k, 0])
+            obj += groups[k].shorten / length**2 * cp.square(ends[k, 1] - ends[k, 0])
 
     def solve(sep):
         prob = cp.Problem(cp.Minimize(obj), base + sep)
@@ -97,7 +99,7 @@ def _directions(count: int = 96, half_angle_deg: float = 90.0) -> np.ndarray:
     k = np.arange(count)
     cos_t = 1 - (k + 0.5) / count * (1 - np.cos(np.radians(half_angle_deg)))
     phi = k * np.pi * (3 - np.sqrt(5))
-    sin_t = np.sqrt(1 - cos_t ** 2)
+    sin_t = np.sqrt(1 - cos_t**2)
     return np.vstack([[1.0, 0.0, 0.0], np.column_stack([cos_t, sin_t * np.cos(phi), sin_t * np.sin(phi)])])
 
 
@@ -109,7 +111,7 @@ def _stretched_reference(fr: _Frame, Ms: list[np.ndarray], delta: float) -> list
     within ``delta`` in the wall plane (y, z) can be at risk: the stretch moves x alone."""
     cand = _directions()
     ex = np.array([1.0, 0.0, 0.0])
-    prev = fr.E                                            # the previous shape's E_ij (the nominal's first)
+    prev = fr.E  # the previous shape's E_ij (the nominal's first)
     out = []
     for k, M in enumerate(Ms):
         b0 = fr.E @ M.T
@@ -121,18 +123,22 @@ def _stretched_reference(fr: _Frame, Ms: list[np.ndarray], delta: float) -> list
             prev = b0
             continue
         ends = [(a[risk], c[risk]) for a, c in ends]
-        gE = fr.E[risk] @ cand.T                           # (p, C)
+        gE = fr.E[risk] @ cand.T  # (p, C)
 
-        def feasible(kappa, gE=gE, ends=ends):              # (C,) -> (C,) bool
-            shift = kappa[:, None] * gE.T                  # (C, p): the stretch of each pair's x
+        def feasible(kappa, gE=gE, ends=ends):  # (C,) -> (C,) bool
+            shift = kappa[:, None] * gE.T  # (C, p): the stretch of each pair's x
             ok = np.ones(len(cand), dtype=bool)
             for (a, c), moves in zip(ends, [(False, True), (True, True), (True, False)]):
                 ax = a[None, :, 0] + (shift if moves[0] else 0.0)
                 cx = c[None, :, 0] + (shift if moves[1] else 0.0)
                 ayz, cyz = a[None, :, 1:], c[None, :, 1:]
                 dx, dyz = cx - ax, cyz - ayz
-                t = np.clip(-(ax * dx + np.einsum("pk,pk->p", a[:, 1:], c[:, 1:] - a[:, 1:])[None])
-                            / np.maximum(dx ** 2 + np.einsum("cpk,cpk->cp", dyz, dyz), 1e-300), 0, 1)
+                t = np.clip(
+                    -(ax * dx + np.einsum("pk,pk->p", a[:, 1:], c[:, 1:] - a[:, 1:])[None])
+                    / np.maximum(dx**2 + np.einsum("cpk,cpk->cp", dyz, dyz), 1e-300),
+                    0,
+                    1,
+                )
                 d2 = (ax + t * dx) ** 2 + np.sum((ayz + t[..., None] * dyz) ** 2, axis=-1)
                 ok &= d2.min(axis=1) >= (delta * (1 + 1e-5)) ** 2
             return ok
@@ -147,8 +153,10 @@ def _stretched_reference(fr: _Frame, Ms: list[np.ndarray], delta: float) -> list
             ok = feasible(hi)
             step *= 2.0
         if not ok.any():
-            raise DesignError("formation.nominal", "no ordering of the agents along the corridor keeps them "
-                                                   f"{delta:.2f} m apart through the reshapes")
+            raise DesignError(
+                "formation.nominal",
+                f"no ordering of the agents along the corridor keeps them {delta:.2f} m apart through the reshapes",
+            )
         lo = np.where(hi > 0, hi / 2, 0.0)
         for _ in range(10):
             mid = (lo + hi) / 2
@@ -159,4 +167,3 @@ def _stretched_reference(fr: _Frame, Ms: list[np.ndarray], delta: float) -> list
         out.append(stretched[int(np.argmin(cost))])
         prev = fr.E @ out[-1].T
     return out
-

@@ -17,12 +17,12 @@ class _Frame:
     """World-scaled nominal R (n, 3) = L r, the nominal's d0, and the unit conversions."""
 
     R: np.ndarray
-    b0: np.ndarray              # (3,) paper units, the start translation
-    d0: np.ndarray              # (3,) m, d of the nominal shape
-    x0: float                   # m, X at the start (L b0_x)
+    b0: np.ndarray  # (3,) paper units, the start translation
+    d0: np.ndarray  # (3,) m, d of the nominal shape
+    x0: float  # m, X at the start (L b0_x)
     L: float
-    pairs: np.ndarray           # (P, 2)
-    E: np.ndarray               # (P, 3) R_i - R_j
+    pairs: np.ndarray  # (P, 2)
+    E: np.ndarray  # (P, 3) R_i - R_j
 
 
 class _RawOpening(Protocol):
@@ -31,29 +31,29 @@ class _RawOpening(Protocol):
     @property
     def name(self) -> str: ...
     @property
-    def y(self) -> float: ...          # m
+    def y(self) -> float: ...  # m
     @property
-    def z(self) -> float: ...          # m
+    def z(self) -> float: ...  # m
     @property
-    def width(self) -> float: ...      # m
+    def width(self) -> float: ...  # m
     @property
-    def height(self) -> float: ...     # m
+    def height(self) -> float: ...  # m
     @property
     def angle_deg(self) -> float: ...
 
 
 @dataclass(frozen=True)
 class _Opening:
-    wall: int                   # index in the corridor's wall list
-    index: int                  # index in the wall's opening list
+    wall: int  # index in the corridor's wall list
+    index: int  # index in the wall's opening list
     name: str
     y: float
     z: float
-    half_w: float               # m, shrunk half-width (radius + margin + tolerance taken off)
+    half_w: float  # m, shrunk half-width (radius + margin + tolerance taken off)
     half_h: float
     cos: float
     sin: float
-    raw: _RawOpening            # the opening as given
+    raw: _RawOpening  # the opening as given
 
 
 def _shrunk_openings(wall, wi: int, limits: DroneLimits, margin: float) -> list[_Opening]:
@@ -61,8 +61,11 @@ def _shrunk_openings(wall, wi: int, limits: DroneLimits, margin: float) -> list[
     for oi, op in enumerate(wall.openings):
         s = limits.radius + margin
         a = np.radians(op.angle_deg)
-        out.append(_Opening(wi, oi, op.name, op.y, op.z, op.width / 2 - s, op.height / 2 - s, float(np.cos(a)),
-                            float(np.sin(a)), op))
+        out.append(
+            _Opening(
+                wi, oi, op.name, op.y, op.z, op.width / 2 - s, op.height / 2 - s, float(np.cos(a)), float(np.sin(a)), op
+            )
+        )
     return out
 
 
@@ -103,12 +106,18 @@ def _segment_gap(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return dist, p / np.maximum(dist, 1e-300)[:, None]
 
 
-
 def _frame(fm: FollowerMatrix, b0: np.ndarray, L: float, altitude: float) -> _Frame:
     R = L * np.asarray(fm.nominal, dtype=float)
     i, j = np.triu_indices(R.shape[0], 1)
-    return _Frame(R=R, b0=b0, d0=np.array([0.0, L * b0[1], L * b0[2] + altitude]), x0=L * b0[0], L=L,
-                  pairs=np.column_stack([i, j]), E=R[i] - R[j])
+    return _Frame(
+        R=R,
+        b0=b0,
+        d0=np.array([0.0, L * b0[1], L * b0[2] + altitude]),
+        x0=L * b0[0],
+        L=L,
+        pairs=np.column_stack([i, j]),
+        E=R[i] - R[j],
+    )
 
 
 def _nominal_is_apart(fr: _Frame, delta: float, L: float) -> None:
@@ -116,7 +125,9 @@ def _nominal_is_apart(fr: _Frame, delta: float, L: float) -> None:
     p = int(np.argmin(dist))
     if dist[p] < delta:
         i, j = fr.pairs[p]
-        raise DesignError("formation.nominal", f"agents {i} and {j} are {dist[p]:.2f} m apart in the nominal shape "
-                                               f"(length_scale {L:g}), closer than the drones' collision diameter "
-                                               f"plus the margin ({delta:.2f} m): spread the nominal formation")
-
+        raise DesignError(
+            "formation.nominal",
+            f"agents {i} and {j} are {dist[p]:.2f} m apart in the nominal shape "
+            f"(length_scale {L:g}), closer than the drones' collision diameter "
+            f"plus the margin ({delta:.2f} m): spread the nominal formation",
+        )

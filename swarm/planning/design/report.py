@@ -20,14 +20,34 @@ def _assemble(fm, fr, groups, walls, events, timing, limits, speed, margin, delt
         times.append(times[-1] + 2 * (b.X - a.X) / (a.v + b.v))
     r_l = np.asarray(fm.nominal, dtype=float)[list(fm.leaders)]
     shapes = [(np.eye(3), np.zeros(3))] + [(g.M, (g.d - fr.d0) / fr.L) for g in groups]
-    keys = tuple(Keyframe(t=t, scale=1.0, rotation=np.eye(3), velocity=np.array([e.v / fr.L, 0.0, 0.0]),
-                          shape=r_l @ shapes[e.shape][0].T + shapes[e.shape][1]) for t, e in zip(times, events))
+    keys = tuple(
+        Keyframe(
+            t=t,
+            scale=1.0,
+            rotation=np.eye(3),
+            velocity=np.array([e.v / fr.L, 0.0, 0.0]),
+            shape=r_l @ shapes[e.shape][0].T + shapes[e.shape][1],
+        )
+        for t, e in zip(times, events)
+    )
     schedule = Schedule(list(keys), fr.b0, smoothness)
     _verify(fm, schedule, fr, groups, walls, limits, margin, delta, timing)
-    fits = tuple(f for k, g in enumerate(groups, 1) for f in _fits(k, g, walls, events, times, schedule, fr, limits, delta))
-    return Design(keyframes=keys, comments=tuple(e.comment for e in events), start_translation=fr.b0,
-                  t_start=t_start, duration=times[-1] - t_start + SETTLE_END, fits=fits, notes=tuple(timing.notes),
-                  speed=speed, margin=margin, min_distance=delta, schedule=schedule)
+    fits = tuple(
+        f for k, g in enumerate(groups, 1) for f in _fits(k, g, walls, events, times, schedule, fr, limits, delta)
+    )
+    return Design(
+        keyframes=keys,
+        comments=tuple(e.comment for e in events),
+        start_translation=fr.b0,
+        t_start=t_start,
+        duration=times[-1] - t_start + SETTLE_END,
+        fits=fits,
+        notes=tuple(timing.notes),
+        speed=speed,
+        margin=margin,
+        min_distance=delta,
+        schedule=schedule,
+    )
 
 
 def _world(fm, schedule: Schedule, fr: _Frame, t: np.ndarray, order: int = 0) -> np.ndarray:
@@ -46,8 +66,11 @@ def _verify(fm, schedule, fr, groups, walls, limits, margin, delta, timing) -> N
     fmax, fzmin, tan_tilt = timing.env
     f = acc + [0.0, 0.0, GRAVITY]
     bad = []
-    if np.linalg.norm(f, axis=-1).max() > fmax * (1 + 1e-3) or f[..., 2].min() < fzmin * (1 - 1e-3) \
-            or (np.linalg.norm(f[..., :2], axis=-1) - tan_tilt * f[..., 2]).max() > 1e-3 * GRAVITY:
+    if (
+        np.linalg.norm(f, axis=-1).max() > fmax * (1 + 1e-3)
+        or f[..., 2].min() < fzmin * (1 - 1e-3)
+        or (np.linalg.norm(f[..., :2], axis=-1) - tan_tilt * f[..., 2]).max() > 1e-3 * GRAVITY
+    ):
         bad.append("the accelerations leave the drone's envelope")
     if np.linalg.norm(vel, axis=-1).max() > limits.max_speed * (1 + 1e-3):
         bad.append(f"an agent flies faster than {limits.max_speed:g} m/s")
@@ -65,8 +88,12 @@ def _verify(fm, schedule, fr, groups, walls, limits, margin, delta, timing) -> N
             if d.size and (np.abs(u).max() > op.half_w + 1e-6 or np.abs(v).max() > op.half_h + 1e-6):
                 bad.append(f"an agent misses {op.name!r}")
     if bad:
-        raise DesignError("maneuver.design", "the designed maneuver fails its own check (" + "; ".join(bad)
-                          + "): a bug in swarm.planning.design, please report it with the scenario")
+        raise DesignError(
+            "maneuver.design",
+            "the designed maneuver fails its own check ("
+            + "; ".join(bad)
+            + "): a bug in swarm.planning.design, please report it with the scenario",
+        )
 
 
 def _fits(k, g: _Group, walls, events, times, schedule, fr, limits, delta) -> list[OpeningFit]:
@@ -93,12 +120,24 @@ def _fits(k, g: _Group, walls, events, times, schedule, fr, limits, delta) -> li
         t0 = float(np.interp(front - P[:, 0].max(), X, tt))
         t1 = float(np.interp(back - P[:, 0].min(), X, tt))
         others = tuple(walls[j][1].name for j in g.walls if j != wk)
-        out.append(OpeningFit(
-            wall=w.name, opening=op.name, key=f"world.corridor.wall[{wi}].opening[{op.index}]", shape=A.copy(),
-            offset=c, scale=(float(sv[0]), float(sv[1]), float(sv[2])),
-            roll_deg=_roll(P[:, 1:]), extent=(float(np.ptp(u)), float(np.ptp(v))), clearance=clearance,
-            hold=(min(held), max(held)), crossing=(t0, t1), speed=float(np.interp(w.x - P[:, 0].mean(), X, V)),
-            binding=_binding(g, op, A, delta, limits, others), shared_with=others))
+        out.append(
+            OpeningFit(
+                wall=w.name,
+                opening=op.name,
+                key=f"world.corridor.wall[{wi}].opening[{op.index}]",
+                shape=A.copy(),
+                offset=c,
+                scale=(float(sv[0]), float(sv[1]), float(sv[2])),
+                roll_deg=_roll(P[:, 1:]),
+                extent=(float(np.ptp(u)), float(np.ptp(v))),
+                clearance=clearance,
+                hold=(min(held), max(held)),
+                crossing=(t0, t1),
+                speed=float(np.interp(w.x - P[:, 0].mean(), X, V)),
+                binding=_binding(g, op, A, delta, limits, others),
+                shared_with=others,
+            )
+        )
     return out
 
 
@@ -118,16 +157,21 @@ def _binding(g: _Group, op: _Opening, A: np.ndarray, delta: float, limits, other
     dev = float(np.linalg.norm(A - np.eye(3)))
     if g.t_best >= delta:
         if dev < 1e-3:
-            return (f"the nominal shape fits, with the clearance beyond the margin capped at the inter-drone distance "
-                    f"{delta:.2f} m")
-        return (f"the nominal shape does not fit with {delta:.2f} m more clearance than the margin: the nearest "
-                f"affine image (||A - I|| = {dev:.2f})")
+            return (
+                f"the nominal shape fits, with the clearance beyond the margin capped at the inter-drone distance "
+                f"{delta:.2f} m"
+            )
+        return (
+            f"the nominal shape does not fit with {delta:.2f} m more clearance than the margin: the nearest "
+            f"affine image (||A - I|| = {dev:.2f})"
+        )
     if others:
         return f"shared with wall {', '.join(repr(o) for o in others)} (too close to reshape between): the openings' overlap binds"
     raw = op.raw
     if abs(op.half_w - op.half_h) < 1e-9:
-        return (f"its width and height ({raw.width:g} m) bind: every agent on its centre, "
-                "a single file along the corridor")
+        return (
+            f"its width and height ({raw.width:g} m) bind: every agent on its centre, a single file along the corridor"
+        )
     if op.half_w < op.half_h:
         return f"its width ({raw.width:g} m) binds: every agent on its centre line along the height"
     return f"its height ({raw.height:g} m) binds: every agent on its centre line along the width"

@@ -9,12 +9,19 @@ import numpy as np
 from ..maneuver import smoothstep
 from .records import GRAVITY, SETTLE_TIME, DesignError
 
-RESHAPE_SLACK = 1.25    # a reshape takes up to this times its shortest duration where there is room
+RESHAPE_SLACK = 1.25  # a reshape takes up to this times its shortest duration where there is room
 _TAU = np.linspace(0.0, 1.0, 129)
 
 
-def _min_duration(Pa: np.ndarray, Pb: np.ndarray, va: float, vb: float, env, deriv,
-                  caps: tuple[float, float, np.ndarray] | None = None) -> tuple[float, str]:
+def _min_duration(
+    Pa: np.ndarray,
+    Pb: np.ndarray,
+    va: float,
+    vb: float,
+    env,
+    deriv,
+    caps: tuple[float, float, np.ndarray] | None = None,
+) -> tuple[float, str]:
     """Shortest h of a blend (Pa, va) -> (Pb, vb) whose accelerations stay in the envelope, and
     which limit binds there. Pa, Pb (n, 3) m; va, vb m/s along x; ``deriv`` (s', s'') on the blend's
     grid of tau. ``caps`` (max_speed, max_accel, s): also every agent's speed
@@ -28,13 +35,15 @@ def _min_duration(Pa: np.ndarray, Pb: np.ndarray, va: float, vb: float, env, der
         return np.inf, "speed"
 
     def worst(h):
-        acc = dP[None] * (s2 / h ** 2)[:, None, None]
+        acc = dP[None] * (s2 / h**2)[:, None, None]
         acc[..., 0] += (dv * s1 / h)[:, None]
         f = acc + [0.0, 0.0, GRAVITY]
         fh = np.linalg.norm(f[..., :2], axis=-1)
-        excess = {"thrust": np.linalg.norm(f, axis=-1).max() / env[0] - 1,
-                  "descent": 1 - f[..., 2].min() / env[1],
-                  "tilt": (fh - env[2] * f[..., 2]).max() / GRAVITY}
+        excess = {
+            "thrust": np.linalg.norm(f, axis=-1).max() / env[0] - 1,
+            "descent": 1 - f[..., 2].min() / env[1],
+            "tilt": (fh - env[2] * f[..., 2]).max() / GRAVITY,
+        }
         if caps is not None:
             vel = dP[None] * (s1 / h)[:, None, None]
             vel[..., 0] += (va + dv * caps[2])[:, None]
@@ -64,7 +73,7 @@ class _Event:
     v: float
     shape: int
     comment: str
-    k: int                      # the part whose speed sets v (1 the start, K+1 the end)
+    k: int  # the part whose speed sets v (1 the start, K+1 the end)
 
 
 class _Timing:
@@ -75,9 +84,12 @@ class _Timing:
         self.env = limits.envelope()
         s = smoothstep(smooth)
         self.deriv = (s.deriv(1)(_TAU), s.deriv(2)(_TAU))
-        self.caps = None if not np.isfinite([limits.max_speed, limits.max_accel]).any() \
+        self.caps = (
+            None
+            if not np.isfinite([limits.max_speed, limits.max_accel]).any()
             else (limits.max_speed, limits.max_accel, s(_TAU))
-        self.P = [fr.R + fr.d0] + [fr.R @ g.M.T + g.d for g in groups]   # world offsets per shape
+        )
+        self.P = [fr.R + fr.d0] + [fr.R @ g.M.T + g.d for g in groups]  # world offsets per shape
         self.X = [P[:, 0] for P in self.P]
         self.buf = SETTLE_TIME * speed
         self.x_stop = corridor.x_max - limits.radius - margin - self.X[0].max()
@@ -144,10 +156,20 @@ class _Timing:
         w = self._fastest(lambda v: self.h(0, 1, 0.0, v)[0] * v / 2 <= room, w, "start")
         h_c, why = self.h(0, 1, 0.0, w)
         if w < self.speed:
-            self.notes.append(f"starts at {w:.2f} m/s: {room:.1f} m from the start to the zone of {first!r} for "
-                              f"accelerating while reshaping ({h_c:.2f} s, {why} limit)")
-        return [start, _Event(lo + h_c * w / 2, w, 1, f"shape for {first!r} reached while accelerating to "
-                                                      f"{w:.3g} m/s; held until its wall is behind", 1)]
+            self.notes.append(
+                f"starts at {w:.2f} m/s: {room:.1f} m from the start to the zone of {first!r} for "
+                f"accelerating while reshaping ({h_c:.2f} s, {why} limit)"
+            )
+        return [
+            start,
+            _Event(
+                lo + h_c * w / 2,
+                w,
+                1,
+                f"shape for {first!r} reached while accelerating to {w:.3g} m/s; held until its wall is behind",
+                1,
+            ),
+        ]
 
     def _end(self, gap: tuple[float, float], w: float) -> list[_Event]:
         """After the last wall: back to the nominal shape while stopping (the quickest way to rest)."""
@@ -157,11 +179,14 @@ class _Timing:
         w = self._fastest(lambda v: self.h(K, 0, v, 0.0)[0] * v / 2 <= room, w, "end")
         h_c, why = self.h(K, 0, w, 0.0)
         if w < self.speed:
-            self.notes.append(f"ends at {w:.2f} m/s: {room:.1f} m after the zone of {last!r} to return to the "
-                              f"nominal shape while stopping ({h_c:.2f} s, {why} limit)")
-        return [_Event(lo, w, K, f"every agent past the wall of {last!r}: back to the nominal shape while stopping",
-                       K + 1),
-                _Event(lo + h_c * w / 2, 0.0, 0, "at rest in the nominal shape", K + 1)]
+            self.notes.append(
+                f"ends at {w:.2f} m/s: {room:.1f} m after the zone of {last!r} to return to the "
+                f"nominal shape while stopping ({h_c:.2f} s, {why} limit)"
+            )
+        return [
+            _Event(lo, w, K, f"every agent past the wall of {last!r}: back to the nominal shape while stopping", K + 1),
+            _Event(lo + h_c * w / 2, 0.0, 0, "at rest in the nominal shape", K + 1),
+        ]
 
     def _fastest(self, fits, w: float, where: str) -> float:
         """The largest speed <= w that ``fits`` (bisection), at least MIN_SPEED_SHARE of cruise."""
@@ -187,18 +212,26 @@ class _Timing:
         if room < MIN_SPEED_SHARE * self.speed * h_r:
             Xa, Xb = self.X[k - 1], self.X[k]
             length = max(Xa.max(), Xb.max()) - min(Xa.min(), Xb.min())
-            raise _NoRoom("gap", k, f"their zones are {self.zones[k - 1][0] - self.zones[k - 2][1]:.1f} m apart, "
-                                    f"less than the formation's {length:.1f} m length in the shapes that fit their "
-                                    f"openings, plus {2 * self.buf:.1f} m to settle and a {h_r:.2f} s reshape at "
-                                    f"{MIN_SPEED_SHARE * self.speed:.2g} m/s")
+            raise _NoRoom(
+                "gap",
+                k,
+                f"their zones are {self.zones[k - 1][0] - self.zones[k - 2][1]:.1f} m apart, "
+                f"less than the formation's {length:.1f} m length in the shapes that fit their "
+                f"openings, plus {2 * self.buf:.1f} m to settle and a {h_r:.2f} s reshape at "
+                f"{MIN_SPEED_SHARE * self.speed:.2g} m/s",
+            )
         w = min(w, room / h_r)
         if w < self.speed * (1 - 1e-9):
-            self.notes.append(f"slows to {w:.2f} m/s between {a!r} and {b!r}: {room:.1f} m between their zones "
-                              f"for a {h_r:.2f} s reshape ({why} limit)")
+            self.notes.append(
+                f"slows to {w:.2f} m/s between {a!r} and {b!r}: {room:.1f} m between their zones "
+                f"for a {h_r:.2f} s reshape ({why} limit)"
+            )
         run = w * min(RESHAPE_SLACK * h_r, room / w)
         x0 = (lo + hi) / 2 - run / 2
-        return [_Event(x0, w, k - 1, f"every agent past the wall of {a!r}: reshaping for {b!r}", k),
-                _Event(x0 + run, w, k, f"shape for {b!r} reached; held until its wall is behind", k)]
+        return [
+            _Event(x0, w, k - 1, f"every agent past the wall of {a!r}: reshaping for {b!r}", k),
+            _Event(x0 + run, w, k, f"shape for {b!r} reached; held until its wall is behind", k),
+        ]
 
 
 MIN_SPEED_SHARE = 0.05  # "low speed": the slowest a reshape may fly, as a share of the cruise speed
@@ -211,4 +244,3 @@ class _NoRoom(Exception):
     def __init__(self, where: str, k: int = 0, detail: str = ""):
         super().__init__(where)
         self.where, self.k, self.detail = where, k, detail
-

@@ -144,86 +144,16 @@ def follower_matrix(
             neighbours or without a weight vector, too few or degenerate leaders. A singular
             ``Omega_ff`` is reported through ``localizable``; call ``require_localizable``.
     """
-    r = np.asarray(nominal, dtype=float)
-    if r.ndim != 2 or r.shape[1] not in (2, 3) or r.shape[0] < 2:
-        raise FormationError(f"nominal formation must be an (n, 2) or (n, 3) array with n >= 2, got shape {r.shape}")
-    if not np.all(np.isfinite(r)):
-        raise FormationError("nominal formation has non-finite coordinates")
-    n, d = r.shape
-    diff = np.linalg.norm(r[:, None, :] - r[None, :, :], axis=-1)
-    iu = np.triu_indices(n, 1)
-    close = np.flatnonzero(diff[iu] < 1e-9 * max(1.0, float(np.abs(r).max())))
-    if close.size:
-        a, b = iu[0][close[0]], iu[1][close[0]]
-        raise FormationError(f"agents {a} and {b} are collocated at {r[a].tolist()} (Assumption 1)")
-
-    def _check_index(k, what):
-        if not isinstance(k, (int, np.integer)) or not 0 <= int(k) < n:
-            raise FormationError(f"{what}: unknown agent index {k!r} (agents are 0..{n - 1})")
-        return int(k)
-
-    lead = sorted({_check_index(k, "leaders") for k in leaders})
-    if len(lead) != len(list(leaders)):
-        raise FormationError(f"leaders: repeated index in {list(leaders)}")
-    if len(lead) < d + 1:
-        raise FormationError(
-            f"leaders: {len(lead)} leaders {lead}, but {d + 1} are needed in {d}-D (Remark 2); add leaders"
-        )
-    span = np.linalg.matrix_rank(r[lead[1:]] - r[lead[0]], tol=1e-9 * max(1.0, float(np.abs(r).max())))
-    if span < d:
-        raise FormationError(
-            f"leaders {lead} do not affinely span R^{d} (they are "
-            f"{'colinear' if span == 1 else 'coplanar'}); choose leaders that do"
-        )
-    follow = [k for k in range(n) if k not in lead]
+    r = _checked_nominal(nominal)
+    lead = _checked_leaders(r, leaders)
+    follow = [k for k in range(r.shape[0]) if k not in lead]
     if not follow:
         raise FormationError(f"leaders: every agent is a leader ({lead}); a formation needs at least one follower")
-    nb_map = {_check_index(k, "neighbors"): v for k, v in neighbors.items()}
-    for i in nb_map:
-        if i in lead:
-            raise FormationError(f"neighbors: agent {i} is a leader; only followers have displacement constraints")
-    nb_clean: dict[int, tuple[int, ...]] = {}
-    for i in follow:
-        raw = list(nb_map.get(i, ()))
-        if not raw:
-            raise FormationError(f"follower {i} has no neighbours; give it at least 2")
-        nb = [_check_index(j, f"neighbors of follower {i}") for j in raw]
-        if i in nb:
-            raise FormationError(f"follower {i} lists itself as a neighbour")
-        if len(set(nb)) != len(nb):
-            raise FormationError(f"follower {i}: repeated neighbour in {nb}")
-        nb_clean[i] = tuple(nb)
-
-    w_all: dict[int, np.ndarray] = {}
-    omega_f = np.zeros((len(follow), n))
-    for row, i in enumerate(follow):
-        nbr = nb_clean[i]
-        if weights is not None and i in weights:
-            w = np.asarray(weights[i], dtype=float)
-            if w.shape != (len(nbr),):
-                raise FormationError(f"weights of follower {i}: expected {len(nbr)} values, got {w.shape}")
-            resid = np.linalg.norm((r[i][:, None] - r[list(nbr)].T) @ w)
-            if not np.any(w != 0) or resid > 1e-6 * max(1.0, np.abs(w).sum() * np.abs(r).max()):
-                raise FormationError(
-                    f"weights of follower {i} violate the displacement constraint "
-                    f"sum_j w_ij e_ij = 0 (residual {resid:.3g})"
-                )
-        else:
-            w = displacement_weights(r, i, nbr)
-        w_all[i] = w
-        omega_f[row, list(nbr)] = -w
-        omega_f[row, i] = w.sum()
-
+    nb_clean = _checked_neighbors(r.shape[0], neighbors, lead, follow)
+    w_all, omega_f = _omega_f(r, nb_clean, follow, weights)
     omega_fl = omega_f[:, lead]
     omega_ff = omega_f[:, follow]
-    s = np.linalg.svd(omega_ff, compute_uv=False)
-    localizable = bool(s[-1] > 1e-12 * s[0])  # condition below 1e12 (s[0] = 0: not localizable)
-    cond = float(s[0] / s[-1]) if localizable else np.inf
-    bar = hat = None
-    if localizable:
-        bar = np.linalg.solve(omega_ff, omega_f)
-        bar[:, follow] = np.eye(len(follow))  # exact identity block (eq. zero1)
-        hat = omega_ff.T @ omega_f
+    localizable, cond, bar, hat = _derived(omega_f, omega_ff, follow)
     return FollowerMatrix(
         nominal=r,
         leaders=tuple(lead),
@@ -238,6 +168,129 @@ def follower_matrix(
         omega_bar=bar,
         omega_hat=hat,
     )
+
+
+def _derived(
+    omega_f: np.ndarray, omega_ff: np.ndarray, follow: list[int]
+) -> tuple[bool, float, np.ndarray | None, np.ndarray | None]:
+    """Localizability, the condition number of ``Omega_ff`` (n_f, n_f), and, when localizable,
+    ``Omega_bar`` (eq. zero1, its followers' block exactly the identity) and ``Omega_hat``
+    (eq. zero2), both (n_f, n)."""
+    s = np.linalg.svd(omega_ff, compute_uv=False)
+    localizable = bool(s[-1] > 1e-12 * s[0])  # condition below 1e12 (s[0] = 0: not localizable)
+    cond = float(s[0] / s[-1]) if localizable else np.inf
+    bar = hat = None
+    if localizable:
+        bar = np.linalg.solve(omega_ff, omega_f)
+        bar[:, follow] = np.eye(len(follow))  # exact identity block (eq. zero1)
+        hat = omega_ff.T @ omega_f
+    return localizable, cond, bar, hat
+
+
+def _checked_nominal(nominal: np.ndarray) -> np.ndarray:
+    """The nominal formation as an (n, d) float array, d = 2 or 3, finite, no two agents at one
+    point (Assumption 1); FormationError otherwise."""
+    r = np.asarray(nominal, dtype=float)
+    if r.ndim != 2 or r.shape[1] not in (2, 3) or r.shape[0] < 2:
+        raise FormationError(f"nominal formation must be an (n, 2) or (n, 3) array with n >= 2, got shape {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise FormationError("nominal formation has non-finite coordinates")
+    n = r.shape[0]
+    diff = np.linalg.norm(r[:, None, :] - r[None, :, :], axis=-1)
+    iu = np.triu_indices(n, 1)
+    close = np.flatnonzero(diff[iu] < 1e-9 * max(1.0, float(np.abs(r).max())))
+    if close.size:
+        a, b = iu[0][close[0]], iu[1][close[0]]
+        raise FormationError(f"agents {a} and {b} are collocated at {r[a].tolist()} (Assumption 1)")
+    return r
+
+
+def _agent_index(k, what: str, n: int) -> int:
+    """``k`` as an agent index in 0..n-1; FormationError naming ``what`` otherwise."""
+    if not isinstance(k, (int, np.integer)) or not 0 <= int(k) < n:
+        raise FormationError(f"{what}: unknown agent index {k!r} (agents are 0..{n - 1})")
+    return int(k)
+
+
+def _checked_leaders(r: np.ndarray, leaders: Sequence[int]) -> list[int]:
+    """The leader indices, increasing: known, distinct, at least d + 1 and affinely spanning R^d
+    (Remark 2); FormationError otherwise."""
+    n, d = r.shape
+    lead = sorted({_agent_index(k, "leaders", n) for k in leaders})
+    if len(lead) != len(list(leaders)):
+        raise FormationError(f"leaders: repeated index in {list(leaders)}")
+    if len(lead) < d + 1:
+        raise FormationError(
+            f"leaders: {len(lead)} leaders {lead}, but {d + 1} are needed in {d}-D (Remark 2); add leaders"
+        )
+    span = np.linalg.matrix_rank(r[lead[1:]] - r[lead[0]], tol=1e-9 * max(1.0, float(np.abs(r).max())))
+    if span < d:
+        raise FormationError(
+            f"leaders {lead} do not affinely span R^{d} (they are "
+            f"{'colinear' if span == 1 else 'coplanar'}); choose leaders that do"
+        )
+    return lead
+
+
+def _checked_neighbors(
+    n: int, neighbors: Mapping[int, Sequence[int]], lead: list[int], follow: list[int]
+) -> dict[int, tuple[int, ...]]:
+    """Each follower's neighbour indices N_i: known, distinct, not itself, at least one; only
+    followers may have neighbours. FormationError otherwise."""
+    nb_map = {_agent_index(k, "neighbors", n): v for k, v in neighbors.items()}
+    for i in nb_map:
+        if i in lead:
+            raise FormationError(f"neighbors: agent {i} is a leader; only followers have displacement constraints")
+    nb_clean: dict[int, tuple[int, ...]] = {}
+    for i in follow:
+        raw = list(nb_map.get(i, ()))
+        if not raw:
+            raise FormationError(f"follower {i} has no neighbours; give it at least 2")
+        nb = [_agent_index(j, f"neighbors of follower {i}", n) for j in raw]
+        if i in nb:
+            raise FormationError(f"follower {i} lists itself as a neighbour")
+        if len(set(nb)) != len(nb):
+            raise FormationError(f"follower {i}: repeated neighbour in {nb}")
+        nb_clean[i] = tuple(nb)
+    return nb_clean
+
+
+def _given_weights(r: np.ndarray, i: int, nbr: tuple[int, ...], given: Sequence[float]) -> np.ndarray:
+    """Follower ``i``'s given weights over ``nbr`` (k,), checked against eq. (root): the right
+    count, not all zero, ``sum_j w_ij e_ij = 0`` to a tolerance relative to the weights and the
+    formation's size."""
+    w = np.asarray(given, dtype=float)
+    if w.shape != (len(nbr),):
+        raise FormationError(f"weights of follower {i}: expected {len(nbr)} values, got {w.shape}")
+    resid = np.linalg.norm((r[i][:, None] - r[list(nbr)].T) @ w)
+    if not np.any(w != 0) or resid > 1e-6 * max(1.0, np.abs(w).sum() * np.abs(r).max()):
+        raise FormationError(
+            f"weights of follower {i} violate the displacement constraint sum_j w_ij e_ij = 0 (residual {resid:.3g})"
+        )
+    return w
+
+
+def _omega_f(
+    r: np.ndarray,
+    nb_clean: Mapping[int, tuple[int, ...]],
+    follow: list[int],
+    weights: Mapping[int, Sequence[float]] | None,
+) -> tuple[dict[int, np.ndarray], np.ndarray]:
+    """Each follower's weights (given, or from :func:`displacement_weights`) and the follower
+    matrix ``Omega_f`` (n_f, n) of eq. (zer): row i has ``-w_ij`` at its neighbours and
+    ``sum_j w_ij`` at i."""
+    w_all: dict[int, np.ndarray] = {}
+    omega_f = np.zeros((len(follow), r.shape[0]))
+    for row, i in enumerate(follow):
+        nbr = nb_clean[i]
+        if weights is not None and i in weights:
+            w = _given_weights(r, i, nbr, weights[i])
+        else:
+            w = displacement_weights(r, i, nbr)
+        w_all[i] = w
+        omega_f[row, list(nbr)] = -w
+        omega_f[row, i] = w.sum()
+    return w_all, omega_f
 
 
 def follower_shape(fm: FollowerMatrix, g_l: np.ndarray) -> np.ndarray:

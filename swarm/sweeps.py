@@ -22,19 +22,16 @@ retried (Dask's ``retries``). At the end: ``results.csv`` (one row per run: the 
 seed, every scalar metric, the run's wall time, the error, MuJoCo's warnings), ``summary.json`` (per grid cell: runs,
 successes, success rate with its 95 % Wilson interval, worst wall clearance, worst tracking
 error) and ``success.png`` (a heat map over the first two varied keys, or a curve over one).
+
+This module holds the grid and the API; the folder, the rows and the result files are
+:mod:`swarm.sweep_files`, the Dask cluster and the progress line :mod:`swarm.sweep_cluster`.
 """
 
 from __future__ import annotations
 
 import copy
-import csv
-import hashlib
 import itertools
-import json
 import os
-import socket
-import sys
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,9 +41,13 @@ import numpy as np
 from . import rules
 from . import scenario as _scenario
 from .errors import UsageError
-from .io import atomic_path, output_dir, write_json
+from .io import output_dir
 from .scenario.overrides import plain
 from .sweep_cells import _number, canonical, wilson_interval
+from .sweep_cluster import Progress, reachable
+from .sweep_cluster import fly_all as _fly_all  # looked up here at each sweep: a test may fly without Dask
+from .sweep_files import check_out, found_rows, row, write_csv, write_summary
+from .sweep_files import run_key as _run_key
 from .sweep_worker import flatten, fly_row
 
 __all__ = [
@@ -63,9 +64,7 @@ __all__ = [
 ]
 
 TIMEOUT = 600.0  # s, default wall-time limit of one run
-RETRIES = 2  # a run whose worker died is tried this many more times
 _TIMING = ("wall_time_s", "real_time_factor", "run_wall_s")  # differ between identical runs
-_OUTPUTS = ("results.csv", "summary.json", "success.png")
 
 
 @dataclass(frozen=True)
@@ -182,20 +181,6 @@ def grid_cells(
     return keys, [dict(zip(keys, combo)) for combo in itertools.product(*values)]
 
 
-def _run_key(path: str, base: Mapping, cell: Mapping, seed: int) -> str:
-    blob = json.dumps(
-        {
-            "scenario": path,
-            "set": sorted((k, canonical(v)) for k, v in base.items()),
-            "cell": sorted((k, canonical(v)) for k, v in cell.items()),
-            "seed": seed,
-        },
-        sort_keys=True,
-        default=str,
-    )
-    return hashlib.sha1(blob.encode()).hexdigest()[:16]
-
-
 def _tables(sc, cell: Mapping) -> dict:
     tables = copy.deepcopy(sc.source)
     for k, v in cell.items():
@@ -221,77 +206,6 @@ def _validate(sc, cells: list[dict]) -> list[dict]:
             check_flight(one)
         out.append(one.source)
     return out
-
-
-def _is_row(row: object) -> bool:
-    """A run's row as :func:`fly_row` writes it: ``error`` text and ``run_wall_s``; a run without
-    an error also has its ``success``."""
-    return (
-        isinstance(row, dict)
-        and isinstance(row.get("error"), str)
-        and "run_wall_s" in row
-        and (row["error"] != "" or isinstance(row.get("success"), bool))
-    )
-
-
-def _read_row(path: Path, key: str) -> dict | None:
-    """The row of run ``key`` in ``path``, or None when there is none to trust (missing, empty, cut
-    short, not a row, another run's row)."""
-    try:
-        row = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
-        return None
-    return row if _is_row(row) and row.get("key", key) == key else None
-
-
-def _check_out(out: object) -> Path:
-    """The sweep's folder, refused before anything flies when it, ``runs`` or an output file is in the way."""
-    folder = output_dir(rules.path_arg(out, "out"), create=False)
-    near = next((p for p in (folder, *folder.parents) if p.exists()), None)
-    if near is not None and not os.access(near, os.W_OK | os.X_OK):
-        raise UsageError(f"{folder}: {near} cannot be written to; give another --out")
-    runs = folder / "runs"
-    if runs.exists() and not runs.is_dir():
-        raise UsageError(f"{runs}: is a file, where the sweep keeps its runs; give another --out or move it")
-    for name in _OUTPUTS:
-        if (folder / name).is_dir():
-            raise UsageError(
-                f"{folder / name}: is a folder, where the sweep writes its {name}; give another --out or move it"
-            )
-    return folder
-
-
-class _Progress:
-    """Runs done of total with the ETA on stderr: a bar on a terminal, else a line every 10 %."""
-
-    def __init__(self, total: int, done: int, label: str, show: bool):
-        self.total, self.done, self.label, self.show = total, done, label, show
-        self.t0, self.start, self.shown = time.perf_counter(), done, -1
-
-    def tick(self) -> None:
-        self.done += 1
-        if not self.show or self.total == 0:
-            return
-        el = time.perf_counter() - self.t0
-        now = self.done - self.start
-        eta = el / now * (self.total - self.done) if now else 0.0
-        frac = self.done / self.total
-        if sys.stderr.isatty():
-            bar = "#" * int(30 * frac)
-            sys.stderr.write(f"\r{self.label} [{bar:<30s}] {self.done}/{self.total} runs  eta {_clock(eta)}  ")
-            if self.done == self.total:
-                sys.stderr.write("\n")
-        elif int(10 * frac) > self.shown or self.done == self.total:
-            self.shown = int(10 * frac)
-            sys.stderr.write(
-                f"{self.label}: {self.done}/{self.total} runs ({100 * frac:.0f} %), {el:.0f} s, eta {_clock(eta)}\n"
-            )
-        sys.stderr.flush()
-
-
-def _clock(s: float) -> str:
-    s = int(round(s))
-    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
 
 def sweep(
@@ -327,62 +241,28 @@ def sweep(
     Every argument is checked, every cell validated (and designed), the folder and the scheduler
     checked before any run flies; nothing is written before that.
     """
-    base = rules.overrides(overrides)
-    if "seed" in base:
-        raise UsageError("overrides seed: a sweep flies its own seeds; give them as seeds (--seeds), not --set seed")
-    keys, cells = grid_cells(vary)
-    seed_list = rules.seed_list(seeds)
-    if len(cells) * len(seed_list) > rules.MAX_RUNS:
-        raise UsageError(
-            f"{len(cells)} cells x {len(seed_list)} seeds = {len(cells) * len(seed_list)} runs: "
-            f"a sweep flies at most {rules.MAX_RUNS}"
-        )
+    base, keys, cells, seed_list = _grid(vary, seeds, overrides)
     if scheduler is not None and workers is not None:
         raise UsageError("workers: sets the size of the local cluster; with scheduler the scheduler's workers fly")
     workers = None if workers is None else rules.WORKERS(workers)
     timeout = None if timeout is None else rules.TIMEOUT(timeout)
     progress, figure = rules.flag(progress, "progress"), rules.flag(figure, "figure")
-    folder = _check_out(out)
-    address = None if scheduler is None else _reachable(scheduler)
+    folder = check_out(out)
+    address = None if scheduler is None else reachable(scheduler)
     if isinstance(scenario, _scenario.Scenario):
         raise TypeError("scenario: give a built-in name or a .toml path (a loaded Scenario's changes go in overrides=)")
     sc = _scenario.load(rules.path_arg(scenario, "scenario"), base)
     flown = _validate(sc, cells)
-    runs = [
-        (ci, cell, seed, _run_key(str(sc.path), base, cell, seed))
-        for ci, cell in enumerate(cells)
-        for seed in seed_list
-    ]
-    if len({key for *_, key in runs}) != len(runs):
-        raise RuntimeError("two runs of the grid have one key: a bug of swarm.sweeps")
-    found = {}
-    for *_, key in runs:
-        path = folder / "runs" / f"{key}.json"
-        if path.is_dir():
-            raise UsageError(f"{path}: is a folder, where the sweep writes a run; move it")
-        row = _read_row(path, key)
-        if row is not None:
-            found[key] = row
+    runs = _runs(str(sc.path), base, cells, seed_list)
+    found = found_rows(folder, [key for *_, key in runs])
     todo = [r for r in runs if r[3] not in found]
-    bar = _Progress(len(runs), len(found), f"sweep {sc.name}", progress)
+    bar = Progress(len(runs), len(found), f"sweep {sc.name}", progress)
     flown_now = _fly_all(sc, flown, todo, folder, workers, address, timeout, bar) if todo else {}
-    rows = [_row(keys, cell, seed, key, found.get(key) or flown_now[key]) for _, cell, seed, key in runs]
+    rows = [row(keys, cell, seed, key, found.get(key) or flown_now[key]) for _, cell, seed, key in runs]
     output_dir(folder)
-    csv_path = _write_csv(folder / "results.csv", keys, rows)
+    csv_path = write_csv(folder / "results.csv", keys, rows)
     cells_out = summarize(keys, cells, rows)
-    summary = folder / "summary.json"
-    write_json(
-        summary,
-        {
-            "scenario": sc.name,
-            "path": str(sc.path),
-            "keys": list(keys),
-            "seeds": seed_list,
-            "overrides": base,
-            "runs": len(rows),
-            "cells": cells_out,
-        },
-    )
+    summary = write_summary(folder / "summary.json", sc, keys, seed_list, base, len(rows), cells_out)
     fig = sweep_figure(keys, cells_out, folder / "success.png", title=f"{sc.name}: success rate") if figure else None
     return SweepResult(
         out=folder,
@@ -397,106 +277,32 @@ def sweep(
     )
 
 
-def _reachable(scheduler: object) -> str:
-    """``scheduler`` checked (``rules.scheduler_address``) and answering on its port."""
-    _, host, port = rules.scheduler_address(scheduler)
-    try:
-        socket.create_connection((host, port), timeout=5).close()
-    except OSError as exc:
+def _grid(
+    vary: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]] | None,
+    seeds: int | Sequence[int],
+    overrides: Mapping[str, object] | None,
+) -> tuple[dict, tuple[str, ...], list[dict], list[int]]:
+    """The overrides (checked; never ``seed``), the varied keys, the grid's cells and the seeds,
+    refused when the grid times the seeds is more than ``rules.MAX_RUNS`` runs."""
+    base = rules.overrides(overrides)
+    if "seed" in base:
+        raise UsageError("overrides seed: a sweep flies its own seeds; give them as seeds (--seeds), not --set seed")
+    keys, cells = grid_cells(vary)
+    seed_list = rules.seed_list(seeds)
+    if len(cells) * len(seed_list) > rules.MAX_RUNS:
         raise UsageError(
-            f"--scheduler {scheduler}: nothing answers at {host}:{port} ({exc.strerror or type(exc).__name__})"
-        ) from None
-    return str(scheduler).strip()
+            f"{len(cells)} cells x {len(seed_list)} seeds = {len(cells) * len(seed_list)} runs: "
+            f"a sweep flies at most {rules.MAX_RUNS}"
+        )
+    return base, keys, cells, seed_list
 
 
-def _fly_all(
-    sc,
-    flown: list[dict],
-    todo: list,
-    folder: Path,
-    workers: int | None,
-    scheduler: str | None,
-    timeout: float | None,
-    bar: _Progress,
-) -> dict:
-    """Submit the runs and write each row as it arrives; a run that dies with its workers
-    ``RETRIES + 1`` times, or that never answers, becomes an error row. The rows by run key."""
-    import logging
-
-    from distributed import Client, LocalCluster, as_completed
-
-    cluster = None
-    try:
-        if scheduler:
-            client = Client(scheduler, timeout="10s")
-        else:
-            cluster = LocalCluster(
-                n_workers=workers or os.cpu_count() or 1,
-                processes=True,
-                threads_per_worker=1,
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
-            client = Client(cluster)
-    except (OSError, TimeoutError, ValueError) as exc:
-        if cluster is not None:
-            cluster.close()
-        where = f"--scheduler {scheduler}" if scheduler else "the local cluster"
-        raise UsageError(f"{where}: cannot start the sweep's workers ({' '.join(str(exc).split())})") from None
-    rows: dict = {}
-    try:
-        (folder / "runs").mkdir(parents=True, exist_ok=True)
-        futures = {}
-        for ci, _, seed, key in todo:
-            fut = client.submit(
-                fly_row, flown[ci], str(sc.path), seed, timeout, key=f"swarm-run-{key}", retries=RETRIES, pure=False
-            )
-            futures[fut] = key
-        for fut in as_completed(futures):
-            key = futures[fut]
-            try:
-                row = fut.result()
-            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the run killed its workers
-                row = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}", "run_wall_s": None}
-            write_json(folder / "runs" / f"{key}.json", {**row, "key": key})
-            rows[key] = row
-            bar.tick()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    return rows
-
-
-def _row(keys, cell: Mapping, seed: int, key: str, row: Mapping) -> dict:
-    """A run's row: the varied values, its seed and key (these win over a metric of the same name),
-    then what the run gave."""
-    return {
-        **{k: cell[k] for k in keys},
-        "seed": seed,
-        "key": key,
-        **{k: v for k, v in row.items() if k not in keys and k not in ("seed", "key")},
-    }
-
-
-def _write_csv(path: Path, keys, rows: list[dict]) -> Path:
-    first = [*keys, "seed", "key", "success", "error"]
-    rest = sorted({c for r in rows for c in r} - set(first) - {"run_wall_s"})
-    cols = first + rest + ["run_wall_s"]
-    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({c: _cell_text(r.get(c)) for c in cols})
-    return path
-
-
-def _cell_text(v):
-    if v is None:
-        return ""
-    if isinstance(v, (list, dict)):
-        return json.dumps(v)
-    return v
+def _runs(path: str, base: Mapping, cells: list[dict], seed_list: list[int]) -> list[tuple[int, dict, int, str]]:
+    """Every run of the grid, cell by cell and seed by seed: (cell index, cell, seed, run key)."""
+    runs = [(ci, cell, seed, _run_key(path, base, cell, seed)) for ci, cell in enumerate(cells) for seed in seed_list]
+    if len({key for *_, key in runs}) != len(runs):
+        raise RuntimeError("two runs of the grid have one key: a bug of swarm.sweeps")
+    return runs
 
 
 def _cell_of(keys, values: Mapping) -> tuple:

@@ -127,58 +127,28 @@ def render_scenario(
     """
 
     check_options(output, camera, width, height, fps, quality)
-    if not 0.0 <= start < sc.duration:
-        raise UsageError(f"--start {start:g}: the run lasts {sc.duration:g} s")
-    suffix = output.suffix.lower()
-    sc = replace(sc, duration=min(start + duration, sc.duration) if duration is not None else sc.duration)
-    cams = GRID if camera == "grid" else (camera,)
-    w, h = (width // 2, height // 2) if camera == "grid" else (width, height)
-    n_frames = int(round(sc.duration * fps)) - int(round(start * fps))
-    if n_frames < 1:
-        raise UsageError(f"--start {start:g} --duration {sc.duration - start:g} at {fps} fps gives no frame")
+    sc, n_frames = _window(sc, start, duration, fps)
     if measure_every is None:
         measure_every = max(1, int(round(fps / MEASURES_PER_S)))
+    w, h = (width // 2, height // 2) if camera == "grid" else (width, height)
     ctx = mp.get_context("spawn")  # a fresh interpreter: MUJOCO_GL is read before mujoco loads
     reports = ctx.Queue()
     t0 = _time.perf_counter()
-    t_first = None
     with atomic_path(output) as tmp:
         job = _Job(
             sc=sc,
             make_sim=make_sim,
             width=w,
             height=h,
-            cams=cams,
+            cams=GRID if camera == "grid" else (camera,),
             fast=quality == "fast",
             fps=fps,
             path=str(tmp),
-            suffix=suffix,
+            suffix=output.suffix.lower(),
             start=start,
             measure_every=measure_every,
         )
-        worker = ctx.Process(target=_worker, args=(job, reports), daemon=True)
-        worker.start()
-        try:
-            while True:
-                try:
-                    msg = reports.get(timeout=1.0)
-                except queue.Empty:
-                    if not worker.is_alive():
-                        raise RuntimeError("render worker exited without a result") from None
-                    continue
-                if isinstance(msg, int):  # frames done
-                    t_first = t_first or _time.perf_counter()
-                    if progress:
-                        progress_bar(msg / n_frames, t0, f"render {output.name}")
-                    continue
-                break
-            worker.join(timeout=60)
-        except BaseException:
-            worker.terminate()
-            worker.join()
-            raise
-        if not isinstance(msg, dict):
-            raise RuntimeError(f"render worker failed: {msg}")
+        msg, t_first = _run_worker(ctx, reports, job, n_frames, t0, f"render {output.name}" if progress else None)
     wall = _time.perf_counter() - t0
     startup = (t_first - t0) if t_first is not None else 0.0  # spawn, imports, model, GL context, pre-roll
     return {
@@ -191,6 +161,50 @@ def render_scenario(
         "visibility": msg,
         "measure_every": measure_every,
     }
+
+
+def _window(sc: Scenario, start: float, duration: float | None, fps: int) -> tuple[Scenario, int]:
+    """The scenario cut to end at ``start + duration`` s (at most its own duration) and the number
+    of frames drawn from ``start`` on; a UsageError when the window holds no frame."""
+    if not 0.0 <= start < sc.duration:
+        raise UsageError(f"--start {start:g}: the run lasts {sc.duration:g} s")
+    sc = replace(sc, duration=min(start + duration, sc.duration) if duration is not None else sc.duration)
+    n_frames = int(round(sc.duration * fps)) - int(round(start * fps))
+    if n_frames < 1:
+        raise UsageError(f"--start {start:g} --duration {sc.duration - start:g} at {fps} fps gives no frame")
+    return sc, n_frames
+
+
+def _run_worker(ctx, reports, job: _Job, n_frames: int, t0: float, label: str | None) -> tuple[dict, float | None]:
+    """Spawn the render worker (a process of ``ctx``) and wait for its ``reports``, showing its
+    frames done under ``label`` (None: no progress); returns its views' visibility and when its
+    first frame was drawn (perf_counter s, None if none was). The worker is terminated if this
+    process is interrupted; a RuntimeError if it exits or fails without a result."""
+    t_first = None
+    worker = ctx.Process(target=_worker, args=(job, reports), daemon=True)
+    worker.start()
+    try:
+        while True:
+            try:
+                msg = reports.get(timeout=1.0)
+            except queue.Empty:
+                if not worker.is_alive():
+                    raise RuntimeError("render worker exited without a result") from None
+                continue
+            if isinstance(msg, int):  # frames done
+                t_first = t_first or _time.perf_counter()
+                if label is not None:
+                    progress_bar(msg / n_frames, t0, label)
+                continue
+            break
+        worker.join(timeout=60)
+    except BaseException:
+        worker.terminate()
+        worker.join()
+        raise
+    if not isinstance(msg, dict):
+        raise RuntimeError(f"render worker failed: {msg}")
+    return msg, t_first
 
 
 def _worker(job: _Job, reports) -> None:

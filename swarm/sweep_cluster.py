@@ -1,0 +1,135 @@
+"""A sweep's runs on Dask distributed: the scheduler checked, the cluster started, the runs
+submitted and each row written as it arrives, with the progress on stderr.
+
+The runs go to a ``LocalCluster`` of worker processes (one thread each) or to an existing
+scheduler. A worker that dies is replaced and its run retried ``RETRIES`` more times; a run that
+still fails becomes an error row.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+import time
+from pathlib import Path
+
+from . import rules
+from .errors import UsageError
+from .io import write_json
+from .sweep_worker import fly_row
+
+__all__ = ["RETRIES", "Progress", "reachable", "fly_all"]
+
+RETRIES = 2  # a run whose worker died is tried this many more times
+
+
+class Progress:
+    """Runs done of total with the ETA on stderr: a bar on a terminal, else a line every 10 %."""
+
+    def __init__(self, total: int, done: int, label: str, show: bool):
+        self.total, self.done, self.label, self.show = total, done, label, show
+        self.t0, self.start, self.shown = time.perf_counter(), done, -1
+
+    def tick(self) -> None:
+        self.done += 1
+        if not self.show or self.total == 0:
+            return
+        el = time.perf_counter() - self.t0
+        now = self.done - self.start
+        eta = el / now * (self.total - self.done) if now else 0.0
+        frac = self.done / self.total
+        if sys.stderr.isatty():
+            bar = "#" * int(30 * frac)
+            sys.stderr.write(f"\r{self.label} [{bar:<30s}] {self.done}/{self.total} runs  eta {_clock(eta)}  ")
+            if self.done == self.total:
+                sys.stderr.write("\n")
+        elif int(10 * frac) > self.shown or self.done == self.total:
+            self.shown = int(10 * frac)
+            sys.stderr.write(
+                f"{self.label}: {self.done}/{self.total} runs ({100 * frac:.0f} %), {el:.0f} s, eta {_clock(eta)}\n"
+            )
+        sys.stderr.flush()
+
+
+def _clock(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+
+def reachable(scheduler: object) -> str:
+    """``scheduler`` checked (``rules.scheduler_address``) and answering on its port."""
+    _, host, port = rules.scheduler_address(scheduler)
+    try:
+        socket.create_connection((host, port), timeout=5).close()
+    except OSError as exc:
+        raise UsageError(
+            f"--scheduler {scheduler}: nothing answers at {host}:{port} ({exc.strerror or type(exc).__name__})"
+        ) from None
+    return str(scheduler).strip()
+
+
+def _connect(workers: int | None, scheduler: str | None):
+    """A Dask client of ``scheduler``, or of a new LocalCluster of ``workers`` processes (default:
+    the machine's cores); (client, the cluster to close or None). A UsageError if neither starts."""
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    cluster = None
+    try:
+        if scheduler:
+            return Client(scheduler, timeout="10s"), None
+        cluster = LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            processes=True,
+            threads_per_worker=1,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+        return Client(cluster), cluster
+    except (OSError, TimeoutError, ValueError) as exc:
+        if cluster is not None:
+            cluster.close()
+        where = f"--scheduler {scheduler}" if scheduler else "the local cluster"
+        raise UsageError(f"{where}: cannot start the sweep's workers ({' '.join(str(exc).split())})") from None
+
+
+def fly_all(
+    sc,
+    flown: list[dict],
+    todo: list,
+    folder: Path,
+    workers: int | None,
+    scheduler: str | None,
+    timeout: float | None,
+    bar: Progress,
+) -> dict:
+    """Submit the runs and write each row as it arrives; a run that dies with its workers
+    ``RETRIES + 1`` times, or that never answers, becomes an error row. The rows by run key."""
+    from distributed import as_completed
+
+    client, cluster = _connect(workers, scheduler)
+    rows: dict = {}
+    try:
+        (folder / "runs").mkdir(parents=True, exist_ok=True)
+        futures = {}
+        for ci, _, seed, key in todo:
+            fut = client.submit(
+                fly_row, flown[ci], str(sc.path), seed, timeout, key=f"swarm-run-{key}", retries=RETRIES, pure=False
+            )
+            futures[fut] = key
+        for fut in as_completed(futures):
+            key = futures[fut]
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the run killed its workers
+                row = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}", "run_wall_s": None}
+            write_json(folder / "runs" / f"{key}.json", {**row, "key": key})
+            rows[key] = row
+            bar.tick()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return rows

@@ -12,8 +12,6 @@ opening. A visual-only frame outlines each opening.
 
 from __future__ import annotations
 
-import copy
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,12 +21,13 @@ import numpy as np
 from ..compiled import compiled
 from .corridor import Corridor, Wall
 from .drone import load_drone
+from .replicas import attach_replicas, one_collision_box
 from .walls import opening_polygon, wall_pieces
 
 __all__ = ["Scene", "build_scene", "drone_prefix", "opening_polygon", "WRENCH_ABOVE", "REPLICATE_ABOVE"]
 
 WRENCH_ABOVE = 32  # drones: above this, rotor thrusts are applied as body wrenches (see Scene)
-# drones: above this the drones are replicated in MJCF and get one collision box each (_attach_replicas)
+# drones: above this the drones are replicated in MJCF and get one collision box each (swarm.world.replicas)
 REPLICATE_ABOVE = 100
 # m, the floor plane's render grid (its third size): the lights are directional, so a coarse grid
 # looks the same as a fine one, and a 0.1 m grid cost software GL half of each frame
@@ -164,6 +163,17 @@ def build_scene(
         thrust_mode = "wrench" if len(positions) > WRENCH_ABOVE else "actuators"
     if thrust_mode not in ("actuators", "wrench"):
         raise ValueError(f"thrust_mode must be auto, actuators or wrench, got {thrust_mode!r}")
+    spec = _world_spec(timestep)
+    wall_names = _add_corridor(spec, corridor, frames=visual)
+    _add_cameras(spec)
+    child, notes = _swarm_drone(spec, drone_path, visual, thrust_mode)
+    _attach_drones(spec, child, positions)
+    return _compiled_scene(spec, len(positions), wall_names, thrust_mode, drone.body_wrench, notes)
+
+
+def _world_spec(timestep: float) -> mujoco.MjSpec:
+    """An empty world: the physics timestep (s), the offscreen buffer and shadow map for renders,
+    the materials."""
     spec = mujoco.MjSpec()
     spec.copy_during_attach = True  # by reference, a freed child spec would leave dangling pointers
     spec.modelname = "swarm"
@@ -173,12 +183,23 @@ def build_scene(
     spec.visual.quality.shadowsize = 4096
     spec.stat.extent = 20.0
     _materials(spec)
-    wb = spec.worldbody
-    wall_names = _add_corridor(spec, corridor, frames=visual)
-    centroid = wb.add_body(name="centroid", mocap=True, pos=[0, 0, 2])
+    return spec
+
+
+def _add_cameras(spec: mujoco.MjSpec) -> None:
+    """The mocap body ``centroid`` (kept at the swarm's centre) and the cameras riding on it."""
+    centroid = spec.worldbody.add_body(name="centroid", mocap=True, pos=[0, 0, 2])
     centroid.add_camera(name="chase", pos=[-16, -9, 7], xyaxes=[0.49, -0.87, 0, 0.25, 0.14, 0.96], fovy=55)
     centroid.add_camera(name="side", pos=[0, -24, 1], xyaxes=[1, 0, 0, 0, 0.05, 1], fovy=50)
     centroid.add_camera(name="top", pos=[0, 0, 30], xyaxes=[1, 0, 0, 0, 1, 0], fovy=55)
+
+
+def _swarm_drone(
+    spec: mujoco.MjSpec, drone_path: str | Path, visual: bool, thrust_mode: str
+) -> tuple[mujoco.MjSpec, tuple[str, ...]]:
+    """The drone file as a spec to attach N times, and the note on the options it gives way to:
+    without its visual-only geoms unless ``visual``, with the world's options, no keyframes, its
+    root bodies at the attach frame, and no actuators in ``"wrench"`` mode."""
     child = mujoco.MjSpec.from_file(str(drone_path))
     if not visual:
         _without_visuals(child)
@@ -191,15 +212,32 @@ def build_scene(
     if thrust_mode == "wrench":
         for act in list(child.actuators):
             child.delete(act)
+    return child, notes
+
+
+def _attach_drones(spec: mujoco.MjSpec, child: mujoco.MjSpec, positions: np.ndarray) -> None:
+    """Drone i at ``positions[i]`` (N, 3) with prefix ``d{i}/``: one attach each, or replicated in
+    one attach with one collision box each above ``REPLICATE_ABOVE`` drones."""
     if len(positions) > REPLICATE_ABOVE:
-        _one_collision_box(child)
-        _attach_replicas(spec, child, positions)
+        one_collision_box(child)
+        attach_replicas(spec, child, positions)
     else:
         for i, p in enumerate(positions):
-            frame = wb.add_frame(pos=p.tolist())
+            frame = spec.worldbody.add_frame(pos=p.tolist())
             spec.attach(child, frame=frame, prefix=drone_prefix(i))
+
+
+def _compiled_scene(
+    spec: mujoco.MjSpec,
+    n: int,
+    wall_names: dict[str, str],
+    thrust_mode: str,
+    body_wrench: np.ndarray,
+    notes: tuple[str, ...],
+) -> Scene:
+    """Compile the world and find its parts by id: the n drones' free joints and bodies, their
+    actuators (``"actuators"`` mode), each geom's drone and each wall geom's wall."""
     model = spec.compile()
-    n = len(positions)
     free = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
     bodies = np.array([model.jnt_bodyid[j] for j in free])
     body_drone = _body_drone(model, bodies)
@@ -224,7 +262,7 @@ def build_scene(
         geom_drone=geom_drone,
         centroid_mocap=int(model.body_mocapid[model.body("centroid").id]),
         thrust_mode=thrust_mode,
-        wrench=np.ascontiguousarray(drone.body_wrench, dtype=float),
+        wrench=np.ascontiguousarray(body_wrench, dtype=float),
         notes=notes,
     )
 
@@ -273,85 +311,6 @@ def _add_corridor(spec: mujoco.MjSpec, corridor: Corridor | None, frames: bool) 
         for nm in _add_wall(spec, corridor, wall, frames=frames):
             wall_names[nm] = wall.name
     return wall_names
-
-
-def _attach_replicas(spec: mujoco.MjSpec, child: mujoco.MjSpec, positions: np.ndarray) -> None:
-    """Attach N drones at ``positions`` (N, 3) in one ``attach``: the drone's body tree and sensors
-    are written once to MJCF, cloned N times (each element's name prefixed ``{i}/``, the frame at
-    the exact position), read back as one spec and attached with prefix ``d``, so every name is
-    what N attaches would give (``d{i}/...``; the drone's classes and assets once, as ``d0/...``).
-    ``MjSpec.attach`` costs time in proportion to the drones already attached: N attaches cost
-    O(N^2) (67 s for 1,000 drones), this costs O(N) (about 1 s). MJCF keeps 6 significant digits of
-    the drone file's own numbers (the test compares the compiled drones with the attach path's)."""
-    one = mujoco.MjSpec()
-    one.copy_during_attach = True
-    for f in (a for a in dir(spec.option) if not a.startswith("_")):  # no attach conflict below
-        setattr(one.option, f, getattr(spec.option, f))
-    one.attach(child, frame=one.worldbody.add_frame(), prefix="0/")
-    root = ET.fromstring(one.to_xml())
-    wb = root.find("worldbody")
-    body = None if wb is None else wb.find("body")
-    assert wb is not None and body is not None  # MjSpec.to_xml writes the worldbody, the drone's body in it
-    wb.remove(body)
-    sensor = root.find("sensor")
-    if sensor is None:  # a drone without sensors: an empty element, left out of the MJCF
-        sensor = ET.Element("sensor")
-    refs = list(sensor)  # site/objname references to the drone's elements
-    for s in refs:
-        sensor.remove(s)
-    for i, p in enumerate(np.asarray(positions, dtype=float)):
-        frame = ET.SubElement(wb, "frame", pos=" ".join(repr(float(v)) for v in p))
-        frame.append(_renamed(copy.deepcopy(body), i))
-        for s in refs:
-            sensor.append(_renamed(copy.deepcopy(s), i))
-    drones = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
-    spec.attach(drones, frame=spec.worldbody.add_frame(), prefix="d")
-
-
-_NAME_REFS = ("name", "site", "objname", "refname", "body", "joint", "geom", "target")
-
-
-def _renamed(el: ET.Element, i: int) -> ET.Element:
-    """``el`` and its subtree with every ``0/`` name and name reference made ``{i}/``."""
-    for e in el.iter():
-        for key in _NAME_REFS:
-            v = e.attrib.get(key)
-            if v is not None and v.startswith("0/"):
-                e.attrib[key] = f"{i}/{v[2:]}"
-    return el
-
-
-def _one_collision_box(child: mujoco.MjSpec) -> None:
-    """Replace a one-body drone's massless collision geoms by one box, their bounding box in the
-    body frame, with the first one's contact parameters: one primitive per drone for MuJoCo's
-    broad phase (box-box narrow phase against other drones and the walls). Left as it is where
-    the drone has child bodies or a collision geom carries mass."""
-    m = child.compile()
-    cols = [g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]]
-    free = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0]
-    if len(cols) < 2 or m.nbody != 2 or any(m.geom_bodyid[g] != free[0] for g in cols):
-        return
-    corners = []
-    for g in cols:
-        rot = np.empty(9)
-        mujoco.mju_quat2Mat(rot, m.geom_quat[g])
-        c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
-        box = c + h * np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-        corners.append(m.geom_pos[g] + box @ rot.reshape(3, 3).T)
-    pts = np.vstack(corners)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    specs = [g for g in child.geoms if g.contype or g.conaffinity]
-    if any(g.density != 0 or (np.isfinite(g.mass) and g.mass != 0) for g in specs):  # mass: nan when unset
-        return
-    keep = specs[0]
-    keep.type = mujoco.mjtGeom.mjGEOM_BOX
-    keep.size = ((hi - lo) / 2).tolist()
-    keep.pos = ((hi + lo) / 2).tolist()
-    keep.quat = [1.0, 0.0, 0.0, 0.0]
-    keep.contype = int(np.bitwise_or.reduce([int(g.contype) for g in specs]))
-    keep.conaffinity = int(np.bitwise_or.reduce([int(g.conaffinity) for g in specs]))
-    for g in specs[1:]:
-        child.delete(g)
 
 
 def _without_visuals(child: mujoco.MjSpec) -> None:

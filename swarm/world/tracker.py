@@ -249,67 +249,102 @@ def _track(
     fy = np.empty(4)
     base = np.empty(4)
     for i in range(pos.shape[0]):
-        # position/velocity PD with acceleration feed-forward, plus gravity
-        for a in range(3):
-            acc[a] = racc[i, a] - kp * (pos[i, a] - rpos[i, a]) - kd * (vel[i, a] - rvel[i, a])
-        acc[2] = max(acc[2] + GRAVITY, 0.1 * GRAVITY)
-        horiz = np.sqrt(acc[0] ** 2 + acc[1] ** 2)
-        # keep the thrust direction within the tilt limit, and within what the actuators can
-        # push while holding the vertical acceleration (height first)
-        lim = min(acc[2] * tan_tilt, np.sqrt(max(acc_max * acc_max - acc[2] * acc[2], 0.0)))
-        if horiz > lim:
-            acc[0] *= lim / horiz
-            acc[1] *= lim / horiz
-        fn = mass * np.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
-        for a in range(3):
-            zb[a] = mass * acc[a] / fn
-        # desired attitude: z_b along the thrust, x_b towards the yaw reference
-        cy, sy = np.cos(yaw[i]), np.sin(yaw[i])
-        yb[0], yb[1], yb[2] = -zb[2] * sy, zb[2] * cy, zb[0] * sy - zb[1] * cy
-        nrm = np.sqrt(yb[0] ** 2 + yb[1] ** 2 + yb[2] ** 2)
-        for a in range(3):
-            yb[a] /= nrm
-        xb[0] = yb[1] * zb[2] - yb[2] * zb[1]
-        xb[1] = yb[2] * zb[0] - yb[0] * zb[2]
-        xb[2] = yb[0] * zb[1] - yb[1] * zb[0]
-        for a in range(3):
-            rd[a, 0], rd[a, 1], rd[a, 2] = xb[a], yb[a], zb[a]
+        fn = _thrust_vector(pos, vel, rpos, rvel, racc, i, mass, kp, kd, tan_tilt, acc_max, acc, zb)
+        _desired_attitude(zb, yaw[i], xb, yb, rd)
         thrust = fn * (zb[0] * rot[i, 0, 2] + zb[1] * rot[i, 1, 2] + zb[2] * rot[i, 2, 2])
-        # desired body rates from the jerk: h = m/|F| (j - (z.j) z), w_d = (-h.y_b, h.x_b, 0)
-        zj = zb[0] * rjerk[i, 0] + zb[1] * rjerk[i, 1] + zb[2] * rjerk[i, 2]
-        for a in range(3):
-            h[a] = mass / fn * (rjerk[i, a] - zj * zb[a])
-        wd[0] = -(h[0] * yb[0] + h[1] * yb[1] + h[2] * yb[2])
-        wd[1] = h[0] * xb[0] + h[1] * xb[1] + h[2] * xb[2]
-        wd[2] = 0.0
-        # attitude error on SO(3): e_R = vee(R_d^T R - R^T R_d) / 2, e_w = w - R^T R_d w_d
-        for a in range(3):
-            for b in range(3):
-                m1[a, b] = rd[0, a] * rot[i, 0, b] + rd[1, a] * rot[i, 1, b] + rd[2, a] * rot[i, 2, b]
-        eR[0] = 0.5 * (m1[2, 1] - m1[1, 2])
-        eR[1] = 0.5 * (m1[0, 2] - m1[2, 0])
-        eR[2] = 0.5 * (m1[1, 0] - m1[0, 1])
-        for a in range(3):
-            wdb[a] = m1[0, a] * wd[0] + m1[1, a] * wd[1] + m1[2, a] * wd[2]
-        w0, w1, w2 = omega[i, 0], omega[i, 1], omega[i, 2]
-        j0 = inertia[0, 0] * w0 + inertia[0, 1] * w1 + inertia[0, 2] * w2  # J w, for the gyroscopic term
-        j1 = inertia[1, 0] * w0 + inertia[1, 1] * w1 + inertia[1, 2] * w2
-        j2 = inertia[2, 0] * w0 + inertia[2, 1] * w1 + inertia[2, 2] * w2
-        tq[0] = -kR[0] * eR[0] - kw[0] * (w0 - wdb[0]) + (w1 * j2 - w2 * j1)
-        tq[1] = -kR[1] * eR[1] - kw[1] * (w1 - wdb[1]) + (w2 * j0 - w0 * j2)
-        tq[2] = -kR[2] * eR[2] - kw[2] * (w2 - wdb[2]) + (w0 * j1 - w1 * j0)
-        # ctrl = A^-1 (T, tau): collective thrust first, then roll/pitch, then yaw
-        for k in range(4):
-            ft[k] = min(max(thrust * ai[k, 0], fmin[k]), fmax[k])
-            frp[k] = ai[k, 1] * tq[0] + ai[k, 2] * tq[1]
-            fy[k] = ai[k, 3] * tq[2]
-        s_rp = _max_scale(ft, frp, fmin, fmax)
-        for k in range(4):
-            base[k] = ft[k] + s_rp * frp[k]
-        s_y = _max_scale(base, fy, fmin, fmax)
-        for k in range(4):
-            out[i, k] = min(max(base[k] + s_y * fy[k], fmin[k]), fmax[k])
-        saturated[i] = s_rp < 1.0 or s_y < 1.0
+        _desired_rates(zb, xb, yb, rjerk, i, mass, fn, h, wd)
+        _attitude_error(rd, rot, i, wd, m1, eR, wdb)
+        _torque(omega, i, inertia, kR, kw, eR, wdb, tq)
+        saturated[i] = _mix(thrust, tq, ai, fmin, fmax, ft, frp, fy, base, out, i)
+
+
+def _thrust_vector(pos, vel, rpos, rvel, racc, i, mass, kp, kd, tan_tilt, acc_max, acc, zb):
+    """Drone i's commanded thrust: its magnitude |F| (N, returned) and direction ``zb`` (3,).
+
+    Position/velocity PD with acceleration feed-forward, plus gravity, into ``acc`` (3,) (m/s^2);
+    the horizontal part is cut to the tilt limit and to what the actuators can push while holding
+    the vertical acceleration (height first)."""
+    for a in range(3):
+        acc[a] = racc[i, a] - kp * (pos[i, a] - rpos[i, a]) - kd * (vel[i, a] - rvel[i, a])
+    acc[2] = max(acc[2] + GRAVITY, 0.1 * GRAVITY)
+    horiz = np.sqrt(acc[0] ** 2 + acc[1] ** 2)
+    lim = min(acc[2] * tan_tilt, np.sqrt(max(acc_max * acc_max - acc[2] * acc[2], 0.0)))
+    if horiz > lim:
+        acc[0] *= lim / horiz
+        acc[1] *= lim / horiz
+    fn = mass * np.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
+    for a in range(3):
+        zb[a] = mass * acc[a] / fn
+    return fn
+
+
+def _desired_attitude(zb, yaw, xb, yb, rd):
+    """Desired attitude ``rd`` (3, 3) = [x_b y_b z_b]: z_b along the thrust, x_b towards the yaw
+    reference ``yaw`` (rad); fills ``xb``, ``yb`` (3,)."""
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    yb[0], yb[1], yb[2] = -zb[2] * sy, zb[2] * cy, zb[0] * sy - zb[1] * cy
+    nrm = np.sqrt(yb[0] ** 2 + yb[1] ** 2 + yb[2] ** 2)
+    for a in range(3):
+        yb[a] /= nrm
+    xb[0] = yb[1] * zb[2] - yb[2] * zb[1]
+    xb[1] = yb[2] * zb[0] - yb[0] * zb[2]
+    xb[2] = yb[0] * zb[1] - yb[1] * zb[0]
+    for a in range(3):
+        rd[a, 0], rd[a, 1], rd[a, 2] = xb[a], yb[a], zb[a]
+
+
+def _desired_rates(zb, xb, yb, rjerk, i, mass, fn, h, wd):
+    """Desired body rates ``wd`` (3,) (rad/s) from drone i's reference jerk (Mellinger & Kumar):
+    h = m/|F| (j - (z.j) z) into ``h`` (3,), w_d = (-h.y_b, h.x_b, 0)."""
+    zj = zb[0] * rjerk[i, 0] + zb[1] * rjerk[i, 1] + zb[2] * rjerk[i, 2]
+    for a in range(3):
+        h[a] = mass / fn * (rjerk[i, a] - zj * zb[a])
+    wd[0] = -(h[0] * yb[0] + h[1] * yb[1] + h[2] * yb[2])
+    wd[1] = h[0] * xb[0] + h[1] * xb[1] + h[2] * xb[2]
+    wd[2] = 0.0
+
+
+def _attitude_error(rd, rot, i, wd, m1, eR, wdb):
+    """Attitude error on SO(3) (Lee, Leok & McClamroch) of drone i: ``m1`` = R_d^T R (3, 3),
+    e_R = vee(R_d^T R - R^T R_d) / 2 into ``eR`` (3,), and ``wdb`` = R^T R_d w_d (3,), the desired
+    rates in the body frame (e_w = w - wdb)."""
+    for a in range(3):
+        for b in range(3):
+            m1[a, b] = rd[0, a] * rot[i, 0, b] + rd[1, a] * rot[i, 1, b] + rd[2, a] * rot[i, 2, b]
+    eR[0] = 0.5 * (m1[2, 1] - m1[1, 2])
+    eR[1] = 0.5 * (m1[0, 2] - m1[2, 0])
+    eR[2] = 0.5 * (m1[1, 0] - m1[0, 1])
+    for a in range(3):
+        wdb[a] = m1[0, a] * wd[0] + m1[1, a] * wd[1] + m1[2, a] * wd[2]
+
+
+def _torque(omega, i, inertia, kR, kw, eR, wdb, tq):
+    """Body torques ``tq`` (3,) (N m) of drone i: attitude PD, -kR e_R - kw e_w, plus the
+    gyroscopic term w x J w."""
+    w0, w1, w2 = omega[i, 0], omega[i, 1], omega[i, 2]
+    j0 = inertia[0, 0] * w0 + inertia[0, 1] * w1 + inertia[0, 2] * w2  # J w, for the gyroscopic term
+    j1 = inertia[1, 0] * w0 + inertia[1, 1] * w1 + inertia[1, 2] * w2
+    j2 = inertia[2, 0] * w0 + inertia[2, 1] * w1 + inertia[2, 2] * w2
+    tq[0] = -kR[0] * eR[0] - kw[0] * (w0 - wdb[0]) + (w1 * j2 - w2 * j1)
+    tq[1] = -kR[1] * eR[1] - kw[1] * (w1 - wdb[1]) + (w2 * j0 - w0 * j2)
+    tq[2] = -kR[2] * eR[2] - kw[2] * (w2 - wdb[2]) + (w0 * j1 - w1 * j0)
+
+
+def _mix(thrust, tq, ai, fmin, fmax, ft, frp, fy, base, out, i):
+    """Drone i's ctrl ``out[i]`` (4,) = A^-1 (T, tau) within [fmin, fmax]: the collective thrust
+    first, then as much of the roll/pitch torque as fits, then of the yaw torque (``ft``, ``frp``,
+    ``fy``, ``base`` (4,) scratch). Returns whether a torque was cut (saturated)."""
+    for k in range(4):
+        ft[k] = min(max(thrust * ai[k, 0], fmin[k]), fmax[k])
+        frp[k] = ai[k, 1] * tq[0] + ai[k, 2] * tq[1]
+        fy[k] = ai[k, 3] * tq[2]
+    s_rp = _max_scale(ft, frp, fmin, fmax)
+    for k in range(4):
+        base[k] = ft[k] + s_rp * frp[k]
+    s_y = _max_scale(base, fy, fmin, fmax)
+    for k in range(4):
+        out[i, k] = min(max(base[k] + s_y * fy[k], fmin[k]), fmax[k])
+    return s_rp < 1.0 or s_y < 1.0
 
 
 # ----------------------------------------------------------------------------- swarm track
@@ -350,4 +385,6 @@ def test_reference(kind: str, t: np.ndarray, speed: float, start: np.ndarray):
     return pos, vel, acc, jerk
 
 
-track_from_data, _max_scale, _track = compiled(track_from_data, _max_scale, _track)
+track_from_data, _max_scale, _mix, _track = compiled(track_from_data, _max_scale, _mix, _track)
+_thrust_vector, _desired_attitude, _desired_rates = compiled(_thrust_vector, _desired_attitude, _desired_rates)
+_attitude_error, _torque = compiled(_attitude_error, _torque)

@@ -153,7 +153,7 @@ def test_two_processes_writing_one_entry_at_once_leave_it_whole(cache_env, tmp_p
             pass
         g = build.make_gains(sc)
         for _ in range(30):  # and keep overwriting the entry while the other reads it
-            key = next((cache.cache_dir() / "gains").glob("*.npz")).stem
+            key = next((cache.cache_dir() / "gains").glob("[!.]*.npz")).stem  # not a writer's temporary file
             assert cache.load_entry("gains", key) is not None
             cache.store_entry("gains", key, {k: getattr(g, k) for k in ("beta", "L", "K", "H", "P")},
                               {"c1": g.c1, "c2": g.c2, "gamma_u": g.gamma_u, "margins": g.margins,

@@ -12,7 +12,9 @@ from ..threads import single_blas_thread
 __all__ = ["bench_physics"]
 
 
-def bench_physics() -> None:
+def hover_rig(positions: np.ndarray, dt: float, visual: bool = True):
+    """N F450s hovering at ``positions`` (N, 3) in an empty world: (scene, data, tracker, state,
+    reference), the compiled tracker loaded."""
     import mujoco
 
     from ..world.drone import load_drone
@@ -21,16 +23,24 @@ def bench_physics() -> None:
     from ..world.tracker import Reference, Tracker
 
     dm = load_drone(scenario.ASSETS / "quadrotor.xml")
+    n = len(positions)
+    scene = build_scene(None, dm.path, positions, dt, visual=visual)
+    d = mujoco.MjData(scene.model)
+    tr, st = Tracker(dm, n), DroneState(scene)
+    z = np.zeros((n, 3))
+    ref = Reference(pos=positions, vel=z, acc=z, jerk=z, yaw=np.zeros(n))
+    tr(*st.read(d), ref)  # warm-up: loads the compiled tracker
+    return scene, d, tr, st, ref
+
+
+def bench_physics() -> None:
+    import mujoco
+
     base = None
     for n in (7, 70, 700):
         side = int(np.ceil(np.sqrt(n)))
         pos = np.array([[2.0 * (i % side), 2.0 * (i // side), 2.0] for i in range(n)])
-        scene = build_scene(None, dm.path, pos, 0.002)
-        d = mujoco.MjData(scene.model)
-        tr, st = Tracker(dm, n), DroneState(scene)
-        z = np.zeros((n, 3))
-        ref = Reference(pos=pos, vel=z, acc=z, jerk=z, yaw=np.zeros(n))
-        tr(*st.read(d), ref)  # warm-up: loads the compiled tracker
+        scene, d, tr, st, ref = hover_rig(pos, 0.002)
         steps = max(200, 20000 // n)
         with single_blas_thread():
             t0 = time.perf_counter()

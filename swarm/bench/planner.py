@@ -13,7 +13,21 @@ from ..planning.lattice import lattice_formation
 from ..planning.maneuver import Keyframe, Schedule
 from ..planning.planner import Planner, PlannerConfig
 
-__all__ = ["bench_planner"]
+__all__ = ["bench_planner", "lattice_planner"]
+
+
+def lattice_planner(n: int, dt: float) -> Planner:
+    """The planner of the n-agent tetrahedral lattice (m = 4, law follower, c2 = 50) flying at
+    6 m/s along x, one step taken (the compiled kernels loaded)."""
+    r, nb, leaders, w = lattice_formation(n)
+    fm = follower_matrix(r, nb, leaders, weights=w)
+    ag = Integrator.positions(4)
+    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=3.0, c2=50.0, law="follower")
+    keys = [Keyframe(0.0, 1.0, np.eye(3), np.array([6.0, 0, 0]), r[list(fm.leaders)])]
+    x0 = np.hstack([r, np.zeros((n, 9))])
+    p = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 4), x0, PlannerConfig(law="follower", dt=dt))
+    p.step()  # warm-up
+    return p
 
 
 def bench_planner() -> None:
@@ -26,14 +40,7 @@ def bench_planner() -> None:
         w = time.perf_counter() - t0
         print(f"planner paper (7 agents, m=4, 20 s at {dt * 1e3:.0f} ms): {w:.2f} s wall, {20 / w:.1f}x real time")
     for n in (70, 700):
-        r, nb, leaders, w = lattice_formation(n)
-        fm = follower_matrix(r, nb, leaders, weights=w)
-        ag = Integrator.positions(4)
-        g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=3.0, c2=50.0, law="follower")
-        keys = [Keyframe(0.0, 1.0, np.eye(3), np.array([6.0, 0, 0]), r[list(fm.leaders)])]
-        x0 = np.hstack([r, np.zeros((n, 9))])
-        p = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 4), x0, PlannerConfig(law="follower", dt=1e-3))
-        p.step()  # warm-up
+        p = lattice_planner(n, 1e-3)
         t0 = time.perf_counter()
         p.simulate(2.0, log_every=1000)
         wall = time.perf_counter() - t0

@@ -15,7 +15,6 @@ import time
 
 import numpy as np
 
-from .. import scenario
 from ..io import atomic_path
 from ..threads import single_blas_thread
 
@@ -35,23 +34,14 @@ def physics_step(n: int) -> tuple[float, str]:
     """(s per physics step, thrust mode) for n hovering drones: state, trackers, thrusts, mj_step."""
     import mujoco
 
-    from ..world.drone import load_drone
     from ..world.flightlog import nearest_distance
-    from ..world.scene import build_scene
-    from ..world.state import DroneState
-    from ..world.tracker import Reference, Tracker
+    from .physics import hover_rig
 
-    dm = load_drone(scenario.ASSETS / "quadrotor.xml")
     side = int(np.ceil(np.cbrt(n)))
     idx = np.arange(n)
     pos = np.column_stack([2.0 * (idx % side), 2.0 * (idx // side % side), 3.0 + 2.0 * (idx // side**2)])
-    scene = build_scene(None, dm.path, pos, PHYSICS_DT, visual=False)
+    scene, d, tr, st, ref = hover_rig(pos, PHYSICS_DT, visual=False)
     scene.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)  # as the loop does
-    d = mujoco.MjData(scene.model)
-    tr, st = Tracker(dm, n), DroneState(scene)
-    z = np.zeros((n, 3))
-    ref = Reference(pos=pos, vel=z, acc=z, jerk=z, yaw=np.zeros(n))
-    tr(*st.read(d), ref)  # warm-up: loads the compiled tracker
     steps = max(100, 40000 // n)
 
     def run() -> float:
@@ -69,20 +59,9 @@ def physics_step(n: int) -> tuple[float, str]:
 
 def planner_step(n: int) -> float:
     """s per planner step of the n-agent lattice (m = 4, law follower, 4 ms)."""
-    from ..planning.dynamics import Integrator, design_gains
-    from ..planning.formation import follower_matrix
-    from ..planning.lattice import lattice_formation
-    from ..planning.maneuver import Keyframe, Schedule
-    from ..planning.planner import Planner, PlannerConfig
+    from .planner import lattice_planner
 
-    r, nb, leaders, w = lattice_formation(n)
-    fm = follower_matrix(r, nb, leaders, weights=w)
-    ag = Integrator.positions(4)
-    g = design_gains(ag, fm.omega_ff, fm.sigma_matrix, decay=3.0, c2=50.0, law="follower")
-    keys = [Keyframe(0.0, 1.0, np.eye(3), np.array([6.0, 0, 0]), r[list(fm.leaders)])]
-    x0 = np.hstack([r, np.zeros((n, 9))])
-    p = Planner(fm, ag, g, Schedule(keys, [0, 0, 0], 4), x0, PlannerConfig(law="follower", dt=PLANNER_DT))
-    p.step()  # warm-up: loads the compiled kernels
+    p = lattice_planner(n, PLANNER_DT)
     steps = max(100, 100000 // n)
 
     def run() -> float:

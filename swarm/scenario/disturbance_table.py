@@ -135,32 +135,29 @@ def _wind(wr: Reader, altitude: float) -> Wind:
         default_text="world.altitude",
         doc="m, the height that sets the Dryden scale lengths",
     )
-    sigma = wr.auto_or(
+    sigma = _auto_triple(
+        wr,
         "sigma",
         lambda: dryden_sigma(float(np.hypot(vel[0], vel[1])), h),
-        lambda k: _triple(wr, k, _GUST),
-        type_text="array of 3 numbers",
-        check=_GUST,
-        default_text="MIL-F-8785C low altitude, from the speed",
-        doc="m/s, standard deviation of the Dryden gusts per world axis ([0, 0, 0]: none)",
+        _GUST,
+        "MIL-F-8785C low altitude, from the speed",
+        "m/s, standard deviation of the Dryden gusts per world axis ([0, 0, 0]: none)",
     )
-    drag = wr.auto_or(
+    drag = _auto_triple(
+        wr,
         "drag",
         lambda: None,
-        lambda k: _triple(wr, k, _DRAG),
-        type_text="array of 3 numbers",
-        check=_DRAG,
-        default_text="the drone's inertia box in air",
-        doc="N s^2/m^2, quadratic drag coefficient per body axis",
+        _DRAG,
+        "the drone's inertia box in air",
+        "N s^2/m^2, quadratic drag coefficient per body axis",
     )
-    linear = wr.auto_or(
+    linear = _auto_triple(
+        wr,
         "linear_drag",
         lambda: None,
-        lambda k: _triple(wr, k, _DRAG),
-        type_text="array of 3 numbers",
-        check=_DRAG,
-        default_text="the drone's inertia box in air",
-        doc="N s/m, linear drag coefficient per body axis",
+        _DRAG,
+        "the drone's inertia box in air",
+        "N s/m, linear drag coefficient per body axis",
     )
     airspeed = wr.get(
         "airspeed",
@@ -183,3 +180,16 @@ def _triple(rd: Reader, key: str, check: Check) -> tuple[float, float, float]:
 def _three(v: np.ndarray | Sequence[float]) -> tuple[float, float, float]:
     """A vector (3,) as three floats."""
     return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _auto_triple(wr: Reader, key: str, auto, check: Check, default_text: str, doc: str):
+    """``key``: "auto" (absent too) gives ``auto()``, else an array of 3 numbers each passing ``check``."""
+    return wr.auto_or(
+        key,
+        auto,
+        lambda k: _triple(wr, k, check),
+        type_text="array of 3 numbers",
+        check=check,
+        default_text=default_text,
+        doc=doc,
+    )

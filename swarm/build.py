@@ -22,7 +22,9 @@ from .scenario import Scenario, ScenarioError
 from .seeds import stream
 
 if TYPE_CHECKING:
+    from .world.drone import DroneModel
     from .world.loop import SwarmSim
+    from .world.scene import Scene
 
 __all__ = [
     "with_order",
@@ -240,16 +242,24 @@ def start_positions(sc: Scenario) -> np.ndarray:
     return pos
 
 
-def make_sim(sc: Scenario, visual: bool = True, gains: Gains | None = None) -> SwarmSim:
+def make_sim(
+    sc: Scenario,
+    visual: bool = True,
+    gains: Gains | None = None,
+    drone: DroneModel | None = None,
+    scene: Scene | None = None,
+) -> SwarmSim:
     """The physics loop of ``sc``: its drone model, its planner (seeded ``default_rng(sc.seed)``),
     its scene with the drones at :func:`start_positions`, and the wind's stream. ``visual=False``
-    leaves out what only shows (``build_scene``), for runs nobody renders."""
+    leaves out what only shows (``build_scene``), for runs nobody renders. ``gains``, ``drone``
+    and ``scene``, when given (a sweep worker keeps them between runs), are used as they are."""
     from .world.drone import load_drone  # the world loads MuJoCo: only when flying
     from .world.loop import SwarmSim
     from .world.scene import build_scene
 
-    drone = load_drone(sc.drone)
+    drone = load_drone(sc.drone) if drone is None else drone
     planner = make_planner(sc, np.random.default_rng(sc.seed), gains=gains)
     start = start_positions(sc)
-    scene = build_scene(sc.corridor, drone.path, start, sc.rates.physics_dt, visual=visual)
+    if scene is None:
+        scene = build_scene(sc.corridor, drone.path, start, sc.rates.physics_dt, visual=visual)
     return SwarmSim(sc, drone, planner, scene, start, stream(sc.seed, "wind"))

@@ -92,25 +92,21 @@ def _gains(sc: Scenario, tables: dict):
 
 
 def _sim(sc: Scenario, tables: dict) -> SwarmSim:
-    """The physics loop of ``sc`` as ``build.make_sim(sc, visual=False)`` builds it, from the kept parts."""
-    import numpy as np
-
+    """The physics loop of ``sc`` (``build.make_sim(sc, visual=False)``) from the kept parts: the
+    drone model, the gains and a copy of the compiled scene."""
     from . import build
-    from .seeds import stream
     from .world.drone import load_drone
-    from .world.loop import SwarmSim
     from .world.scene import build_scene
 
     drone_file = Path(sc.drone)
     drone = _kept("drone", _digest([str(drone_file), drone_file.stat().st_mtime_ns]), lambda: load_drone(sc.drone))
-    planner = build.make_planner(sc, np.random.default_rng(sc.seed), gains=_gains(sc, tables))
     start = build.start_positions(sc)
     key = _digest(
         [repr(sc.corridor), str(drone.path), drone_file.stat().st_mtime_ns, start.tolist(), sc.rates.physics_dt]
     )
     scene = _kept("scene", key, lambda: build_scene(sc.corridor, drone.path, start, sc.rates.physics_dt, visual=False))
     scene = replace(scene, model=copy.copy(scene.model))  # the run's own model: its options may change
-    return SwarmSim(sc, drone, planner, scene, start, stream(sc.seed, "wind"))
+    return build.make_sim(sc, visual=False, gains=_gains(sc, tables), drone=drone, scene=scene)
 
 
 def fly_row(tables: dict, path: str, seed: int, timeout: float | None) -> dict:

@@ -54,10 +54,13 @@ class JsonRecord(Mapping):
         return as_json(self)
 
     def __getitem__(self, key: str):
-        return self.as_json()[key]
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            if f.metadata.get("json", f.name) == key:
+                return as_json(getattr(self, f.name))  # this field alone, not the whole record
+        raise KeyError(key)
 
     def __iter__(self) -> Iterator[str]:
-        return iter(self.as_json())
+        return iter(f.metadata.get("json", f.name) for f in dataclasses.fields(self))  # type: ignore[arg-type]
 
     def __len__(self) -> int:
         return len(dataclasses.fields(self))  # type: ignore[arg-type]

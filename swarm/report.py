@@ -21,10 +21,9 @@ def flight_summary(r: FlightResult) -> str:
         f"  {'opening':22s} {'passed':7s} crossing times (s)",
     ]
     for p in r.passages:
-        ts = ", ".join("-" if t is None else f"{t:.2f}" for t in p.crossing_times)
-        lines.append(f"  {p.name:22s} {'yes' if p.passed else 'NO':7s} {ts}")
+        lines.append(f"  {p.name:22s} {'yes' if p.passed else 'NO':7s} {_crossing_times(p.crossing_times)}")
         if not p.passed:
-            lines.append(f"  {'':22s} blocked for drones {list(p.blocked)}")
+            lines.append(f"  {'':22s} blocked for drones {_drone_list(p.blocked)}")
     clear = "-" if r.min_wall_clearance is None else f"{r.min_wall_clearance:.3f}"
     lines.append(
         f"  contacts: {len(r.wall_contacts)} wall, {len(r.drone_contacts)} drone; "
@@ -38,6 +37,29 @@ def flight_summary(r: FlightResult) -> str:
     lines += [f"  {n}" for n in r.notes if n.startswith("MuJoCo warnings")]  # one line, MuJoCo's own words
     lines.append("  SUCCESS" if r.success else "  FAILED")
     return "\n".join(lines)
+
+
+LISTED = 12  # drones whose crossing times the summary lists one by one; a larger swarm gets the range
+
+
+def _crossing_times(ts) -> str:
+    """Each drone's crossing time (s, "-": never), or for more than ``LISTED`` drones the first
+    and the last and how many crossed."""
+    if len(ts) <= LISTED:
+        return ", ".join("-" if t is None else f"{t:.2f}" for t in ts)
+    crossed = [t for t in ts if t is not None]
+    if not crossed:
+        return f"- (none of {len(ts)} drones)"
+    who = f"all {len(ts)} drones" if len(crossed) == len(ts) else f"{len(crossed)} of {len(ts)} drones"
+    return f"{min(crossed):.2f} to {max(crossed):.2f} ({who})"
+
+
+def _drone_list(drones) -> str:
+    """The drones' indices, the first ``LISTED`` of a longer list and how many more."""
+    drones = [int(i) for i in drones]
+    if len(drones) <= LISTED:
+        return str(drones)
+    return f"{drones[:LISTED]} and {len(drones) - LISTED} more"
 
 
 def plan_summary(r: PlanResult) -> str:

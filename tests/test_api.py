@@ -26,7 +26,7 @@ def narrow():
 @pytest.mark.slow
 def test_readme_api_example_runs_as_written(tmp_path, monkeypatch):
     text = (ROOT / "README.md").read_text()
-    section = text[text.index("## Python API"):]
+    section = text[text.index("## Python API") :]
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "README.md", "exec"), {})
@@ -52,10 +52,31 @@ def test_narrow_slit_override_fails_with_the_slit_named(narrow):
     # each contact's time is the physics step of its first touch (0.1 ms in the record), within the run
     ts = np.array([c.t for c in narrow.wall_contacts])
     sc = narrow.scenario
-    assert (ts > sc.t_start - sc.takeoff_time).all() and (ts <= sc.t_start + sc.duration).all() and (ts != np.round(ts)).any()
+    assert (
+        (ts > sc.t_start - sc.takeoff_time).all()
+        and (ts <= sc.t_start + sc.duration).all()
+        and (ts != np.round(ts)).any()
+    )
     assert "flat-slit" in narrow.summary() and "blocked for drones" in narrow.summary()
     with pytest.raises(KeyError, match="no opening 'nope'"):
         narrow.passage("nope")
+
+
+@pytest.mark.slow
+def test_summary_of_a_large_swarm_gives_each_opening_one_line(narrow):
+    """1,000 drones: each opening's crossing times are their range and count, the blocked drones
+    the first twelve and how many more, so the summary stays a screen long."""
+    from dataclasses import replace
+
+    ts = tuple([None] * 40 + [6.0 + i / 1000 for i in range(960)])
+    big = replace(narrow.passages[0], crossing_times=ts, passed=False, blocked=tuple(range(40)))
+    res = replace(narrow, metrics=replace(narrow.metrics, passages=(big,)))
+    lines = res.summary().splitlines()
+    assert f"{big.name} " in lines[2] and lines[2].endswith("NO      6.00 to 6.96 (960 of 1000 drones)")
+    assert lines[3].endswith("blocked for drones [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11] and 28 more")
+    assert max(map(len, lines)) < 120
+    # a small swarm keeps every drone's time, "-" for the drones that did not cross here
+    assert narrow.summary().splitlines()[2].count(",") == len(narrow.passages[0].crossing_times) - 1
 
 
 def test_a_formation_squeezed_onto_itself_reports_every_drone_pair_once():
@@ -68,6 +89,7 @@ def test_a_formation_squeezed_onto_itself_reports_every_drone_pair_once():
     from swarm.build import make_sim  # the loop itself, past the pre-flight check, records them
     from swarm.results import FlightResult
     from swarm.world.loop import simulate
+
     sim = make_sim(sc, visual=False)
     flight = simulate(sim)
     res = FlightResult(scenario=sc, metrics=flight.metrics, log=flight.log)
@@ -103,7 +125,10 @@ def test_overrides_are_validated_like_the_file():
     with pytest.raises(swarm.ScenarioError, match=r"noise: expected a number"):
         swarm.load_scenario("paper", overrides={"noise": "loud"})
     # numpy values are taken as the numbers they are
-    assert swarm.load_scenario("paper", overrides={SLIT_WIDTH: np.float64(12.5)}).corridor.walls[0].openings[0].width == 12.5
+    assert (
+        swarm.load_scenario("paper", overrides={SLIT_WIDTH: np.float64(12.5)}).corridor.walls[0].openings[0].width
+        == 12.5
+    )
 
 
 @pytest.mark.parametrize("key", ["dynamics.ordr", "world.corridor.wall[9].x", "gains.c3", "wall..x", "noise[0]"])
@@ -114,8 +139,12 @@ def test_unknown_override_key_is_named(key):
 
 
 def test_cli_unknown_set_key_exits_2_with_one_line():
-    r = subprocess.run([sys.executable, "-m", "swarm.cli", "run", "--set", "dynamics.ordr=3", "--quiet"],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "swarm.cli", "run", "--set", "dynamics.ordr=3", "--quiet"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.count("\n") == 1 and "dynamics.ordr: unknown key" in r.stderr
 
@@ -156,6 +185,7 @@ def test_fly_refuses_bad_arguments(tmp_path):
 
 def test_default_run_dir_stays_under_runs():
     from swarm.cli import default_run_dir
+
     assert default_run_dir("../../x") == Path("runs") / "x"
     assert default_run_dir("paper") == Path("runs") / "paper"
     assert default_run_dir("/etc") == Path("runs") / "etc"
@@ -163,8 +193,12 @@ def test_default_run_dir_stays_under_runs():
 
 @pytest.mark.slow
 def test_example_script_runs(tmp_path):
-    r = subprocess.run([sys.executable, str(ROOT / "examples" / "passage_traversal.py"), "--out", str(tmp_path)],
-                       capture_output=True, text=True, cwd=tmp_path)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "passage_traversal.py"), "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr
     assert "flat-slit" in r.stdout and "passed" in r.stdout
     assert (tmp_path / "scenario.toml").is_file()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -58,9 +59,17 @@ def write_json(path, data: dict) -> None:
         tmp.write_text(json.dumps(to_plain(data), indent=2) + "\n")
 
 
+NPZ_LEVEL = 1  # zlib level of log.npz: a 1,000-drone log compresses 2.4x faster than at numpy's 6, 4 % larger
+
+
 def write_npz(path, **arrays) -> None:
+    """``arrays`` into a compressed ``.npz`` (what ``np.savez_compressed`` writes, read by
+    ``np.load``) at zlib level ``NPZ_LEVEL``; numpy's own writer has no level to set."""
     with atomic_path(path, suffix=".npz") as tmp:
-        np.savez_compressed(tmp, **arrays)
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=NPZ_LEVEL) as zf:
+            for name, value in arrays.items():
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                    np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
 
 
 def output_dir(directory: str | os.PathLike, create: bool = True) -> Path:

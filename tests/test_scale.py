@@ -115,3 +115,78 @@ def test_the_nearest_drone_distance_from_the_kd_tree_is_the_least_pair_distance(
     assert nearest_distance(pos) == pytest.approx(least, rel=1e-12)
     for below in (0.5 * least, least, 2 * least):  # the running minimum: only closer pairs are searched
         assert nearest_distance(pos, below) == pytest.approx(min(below, least), rel=1e-12)
+
+
+def test_a_replicated_drone_is_drawn_as_one_mesh_per_colour_covering_its_visual_geoms():
+    """The 1,000-drone frame's lever: a drone's 9 visual geoms and 5 visible sites become one mesh
+    per colour (6), each spanning what the geoms of that colour spanned; mass and inertia unchanged."""
+    from swarm.world.replicas import HIDDEN_GROUP, one_mesh_per_colour
+
+    spec = mujoco.MjSpec.from_file(str(DRONE))
+    before = spec.compile()
+    one_mesh_per_colour(spec)
+    after = spec.compile()
+    for f in ("body_mass", "body_inertia", "body_ipos", "body_iquat"):
+        assert_array_equal(getattr(after, f), getattr(before, f))
+    drawn = [g for g in range(after.ngeom) if after.geom_group[g] < 3]
+    assert len(drawn) == 6 and all(after.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH for g in drawn)
+    assert (after.site_group == HIDDEN_GROUP).all() and after.nsite == before.nsite  # the rotor sites stay
+    d0, d1 = mujoco.MjData(before), mujoco.MjData(after)
+    mujoco.mj_forward(before, d0)
+    mujoco.mj_forward(after, d1)
+
+    def colour(m, g):
+        return tuple(np.round(m.mat_rgba[m.geom_matid[g]] if m.geom_matid[g] >= 0 else m.geom_rgba[g], 6))
+
+    T = mujoco.mjtGeom
+
+    def area(kind, size):  # m^2 of a primitive of half-sizes ``size``
+        r, h = size[0], size[1]
+        return {int(T.mjGEOM_BOX): 8 * (size[0] * size[1] + size[1] * size[2] + size[2] * size[0]),
+                int(T.mjGEOM_CYLINDER): 2 * np.pi * r * r + 4 * np.pi * r * h,
+                int(T.mjGEOM_CAPSULE): 4 * np.pi * r * r + 4 * np.pi * r * h,
+                int(T.mjGEOM_SPHERE): 4 * np.pi * r * r}[int(kind)]
+
+    for g in drawn:  # each mesh: inside its colour's old shapes, with their surface area
+        mesh = after.geom_dataid[g]
+        v = after.mesh_vert[after.mesh_vertadr[mesh]:after.mesh_vertadr[mesh] + after.mesh_vertnum[mesh]]
+        f = after.mesh_face[after.mesh_faceadr[mesh]:after.mesh_faceadr[mesh] + after.mesh_facenum[mesh]]
+        world = d1.geom_xpos[g] + v @ d1.geom_xmat[g].reshape(3, 3).T
+        tri = world[f]
+        mesh_area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+        old = [(before.geom_type[h], before.geom_size[h], d0.geom_xpos[h], d0.geom_xmat[h]) for h in range(before.ngeom)
+               if before.geom_group[h] < 3 and colour(before, h) == colour(after, g)]
+        old += [(before.site_type[k], before.site_size[k], d0.site_xpos[k], d0.site_xmat[k]) for k in range(before.nsite)
+                if tuple(np.round(before.site_rgba[k], 6)) == colour(after, g)]
+        assert old
+        assert mesh_area == pytest.approx(sum(area(k, sz) for k, sz, _, _ in old), rel=0.05)
+        inside = np.zeros(len(world), bool)
+        for kind, size, centre, xmat in old:  # each vertex lies on one of the old shapes (to 1 um)
+            local = (world - centre) @ xmat.reshape(3, 3)
+            kind = int(kind)
+            if kind == T.mjGEOM_BOX:
+                inside |= (np.abs(local) <= size + 1e-6).all(axis=1)
+            elif kind == T.mjGEOM_SPHERE:
+                inside |= np.linalg.norm(local, axis=1) <= size[0] + 1e-6
+            else:  # cylinder; capsule: within r of its axis segment
+                z = np.clip(local[:, 2], -size[1], size[1]) if kind == T.mjGEOM_CAPSULE else 0 * local[:, 2]
+                rad = np.linalg.norm(local - np.column_stack([0 * z, 0 * z, z]), axis=1) if kind == T.mjGEOM_CAPSULE \
+                    else np.linalg.norm(local[:, :2], axis=1)
+                inside |= (rad <= size[0] + 1e-6) & (np.abs(local[:, 2]) <= size[1] + (size[0] if kind == T.mjGEOM_CAPSULE else 0) + 1e-6)
+        assert inside.all()
+
+
+def test_a_drawn_replicated_swarm_flies_as_the_undrawn_one():
+    n = REPLICATE_ABOVE + 1
+    pos = np.column_stack([2.0 * (np.arange(n) % 11), 2.0 * (np.arange(n) // 11), np.full(n, 3.0)])
+    runs = []
+    for visual in (False, True):
+        scene = build_scene(None, DRONE, pos, visual=visual)
+        m, d = scene.model, mujoco.MjData(scene.model)
+        d.xfrc_applied[scene.drone_bodies] = [2.0, -1.0, 6.0, 0.01, -0.02, 0.005]  # N and N m: mass and inertia matter
+        for _ in range(200):
+            mujoco.mj_step(m, d)
+        runs.append(np.concatenate([d.qpos[scene.drone_qpos[i]:scene.drone_qpos[i] + 7] for i in range(n)]))
+        if visual:
+            assert m.ngeom < 7 * n + 20  # a few meshes per drone, not its dozen primitives
+    assert_array_equal(runs[0], runs[1])

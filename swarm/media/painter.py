@@ -17,6 +17,8 @@ from ..planning.planner import formation_error
 from .camera import FOVY, Box, Director, Opening3, SeeThrough, bbox_corners, inside_frame
 from .visibility import Visibility
 
+LARGE_SWARM = 100  # drones: above this, each trail is drawn with 4 segments and the graph without heads
+
 __all__ = ["Painter", "fast_quality", "graph_segments", "maneuver_phase"]
 
 
@@ -27,20 +29,29 @@ def graph_segments(
 
     The head's tip sits ``rim`` short of agent i (outside its halo) and its two wings lie in the
     image plane (perpendicular to the camera's ``forward``), so the head reads from any view.
-    Edges shorter than ``rim + head``, or seen end-on, get no head.
+    Edges shorter than ``rim + head``, or seen end-on, get no head; ``head = 0``: lines alone.
     """
-    segs = []
-    for i, j in edges:
-        segs.append((pos[j], pos[i]))
-        u = pos[i] - pos[j]
-        length = np.linalg.norm(u)
-        side = np.cross(u, forward)
-        if length < rim + head or np.linalg.norm(side) < 1e-6 * length:
-            continue
-        u, side = u / length, side / np.linalg.norm(side)
-        tip = pos[i] - rim * u
-        segs += [(tip, tip - head * u + wing * side), (tip, tip - head * u - wing * side)]
-    return np.array(segs, dtype=float).reshape(-1, 2, 3)
+    edges = np.asarray(edges, dtype=int).reshape(-1, 2)
+    pi, pj = pos[edges[:, 0]], pos[edges[:, 1]]
+    u = pi - pj
+    length = np.linalg.norm(u, axis=1)
+    side = np.cross(u, forward)
+    side_len = np.linalg.norm(side, axis=1)
+    head_on = (head > 0) & (length >= rim + head) & (side_len >= 1e-6 * length)
+    safe = np.where(head_on, 1.0, 0.0)
+    u = u / np.where(head_on, length, 1.0)[:, None] * safe[:, None]
+    side = side / np.where(head_on, side_len, 1.0)[:, None]
+    tip = pi - rim * u
+    segs = np.stack(  # (E, 3, 2, 3): each edge's line, then its two wings
+        [
+            np.stack([pj, pi], axis=1),
+            np.stack([tip, tip - head * u + wing * side], axis=1),
+            np.stack([tip, tip - head * u - wing * side], axis=1),
+        ],
+        axis=1,
+    )
+    keep = np.column_stack([np.ones(len(edges), bool), head_on, head_on])
+    return segs[keep].reshape(-1, 2, 3)
 
 
 def maneuver_phase(sc, t: float) -> str:
@@ -80,26 +91,36 @@ class Painter:
             fast_quality(model)
         model.vis.global_.offwidth, model.vis.global_.offheight = job.width, job.height
         model.vis.global_.fovy = FOVY  # the free cameras' field of view
-        self.renderer = mujoco.Renderer(model, job.height, job.width)  # after the settings: they shape the context
+        fm = sim.sc.formation
+        self.fm, self.n = fm, fm.n
+        self.edges = [(i, j) for i in fm.followers for j in fm.neighbors[i]]
+        self.trail_len = max(2, job.fps // 2)  # half a second of each drone's path
+        # a large swarm's overlay: about 12 geoms a drone (the arrowheads and the trails' 15 segments
+        # would be 40, and a 1,000-drone frame three times slower), its drones drawn in full
+        self.large = self.n > LARGE_SWARM
+        if self.large:  # lines without heads: a pair that measures each other is one line
+            self.edges = sorted({(max(i, j), min(i, j)) for i, j in self.edges})
+        k = self.trail_len
+        self.trail_points = np.unique(np.linspace(0, k - 1, 5 if self.large else k).round().astype(int))
+        # every geom and site of the model, a pane per wall and the overlay: nothing left out
+        extra = self.n * (len(self.trail_points) + 1) + (1 if self.large else 3) * len(self.edges)
+        max_geom = model.ngeom + model.nsite + len(sim.sc.corridor.walls if sim.sc.corridor else ()) + extra
+        self.renderer = mujoco.Renderer(model, job.height, job.width, max_geom=max_geom)  # after the settings
         self.seg_renderer = self.renderer
         if model.vis.quality.offsamples and job.measure_every:
             # multisampling blends the segmentation's colour ids at every edge: a context without it
             samples, model.vis.quality.offsamples = model.vis.quality.offsamples, 0
-            self.seg_renderer = mujoco.Renderer(model, job.height, job.width)
+            self.seg_renderer = mujoco.Renderer(model, job.height, job.width, max_geom=max_geom)
             model.vis.quality.offsamples = samples
         self.opt = mujoco.MjvOption()
         self.seg_opt = mujoco.MjvOption()
         self.seg_opt.sitegroup[:] = 0  # the drones' geoms alone: no rotor discs
         self.view = mujoco.MjData(model)  # what the frame shows, while the physics thread moves on
-        fm = sim.sc.formation
-        self.fm, self.n = fm, fm.n
-        self.edges = [(i, j) for i in fm.followers for j in fm.neighbors[i]]
         self.halo = [self.HALO_LEADER if i in fm.leaders else self.HALO_FOLLOWER for i in range(fm.n)]
         self.halo_radius, self.ghost_radius = halo_radii(sim.drone.radius)
         self.font = _font(max(12, job.height // 30))
         self.small = _font(max(10, job.height // 22))
         self.legend = self._legend()
-        self.trail_len = max(2, job.fps // 2)  # half a second of each drone's path
         pos0 = sim.data.qpos[sim.state.qp[:, :3]]
         self.trail = np.repeat(pos0[:, None, :], self.trail_len, axis=1)  # (n, K, 3), newest last
         self.vel = np.zeros_like(pos0)
@@ -167,7 +188,7 @@ class Painter:
         legend += [(f"{len(fm.followers)} followers (halo)", rgb(self.HALO_FOLLOWER))] if fm.followers else []
         return legend + [
             ("sphere: planner target", rgb(self.GHOST)),
-            ("arrows: neighbour graph, j -> i", rgb(self.EDGE)),
+            ("lines: neighbour graph" if self.large else "arrows: neighbour graph, j -> i", rgb(self.EDGE)),
         ]
 
     def snapshot(self):
@@ -249,8 +270,7 @@ class Painter:
                     np.eye(3).ravel(),
                     self.pane[k],
                 )
-        if scn.maxgeom - scn.ngeom >= self.n * (self.trail_len + 1) + 3 * len(self.edges):
-            self._overlay(scn, pos, targets)  # a scene this full gets no overlay geometry
+        self._overlay(scn, pos, targets)
         img = r.render()
         rec = self.rec[name]
         rec[0].append(pose.pos)
@@ -318,17 +338,18 @@ class Painter:
             mj.mjv_initGeom(add(), mj.mjtGeom.mjGEOM_SPHERE, halo, p, eye, self.halo[i])
         for p in targets:
             mj.mjv_initGeom(add(), mj.mjtGeom.mjGEOM_SPHERE, ghost, p, eye, self.GHOST)
-        trail, k_len = self.trail, self.trail_len
+        trail, k_len, pts = self.trail, self.trail_len, self.trail_points
         # mjv_connector sets only the shape: mjv_initGeom first, or the geom keeps whatever material
         # and texture ids its slot held (MuJoCo then crashed in settexture, now and then)
         zero, rgba = np.zeros(3), np.ones(4, np.float32)
         for i in range(self.n):  # darker with age (opaque: blended lines cost llvmpipe twice)
-            for k in range(k_len - 1):
-                rgba[:3] = self.halo[i][:3] * (0.3 + 0.7 * (k + 1) / k_len)
+            for k0, k1 in zip(pts[:-1], pts[1:]):
+                rgba[:3] = self.halo[i][:3] * (0.3 + 0.7 * k1 / k_len)
                 g = add()
                 mj.mjv_initGeom(g, mj.mjtGeom.mjGEOM_LINE, zero, zero, eye, rgba)
-                mj.mjv_connector(g, mj.mjtGeom.mjGEOM_LINE, 3.0, trail[i, k], trail[i, k + 1])
-        for a, b in graph_segments(pos, self.edges, np.array(scn.camera[0].forward)):
+                mj.mjv_connector(g, mj.mjtGeom.mjGEOM_LINE, 3.0, trail[i, k0], trail[i, k1])
+        head = 0.0 if self.large else 0.7
+        for a, b in graph_segments(pos, self.edges, np.array(scn.camera[0].forward), head=head):
             g = add()
             mj.mjv_initGeom(g, mj.mjtGeom.mjGEOM_LINE, zero, zero, eye, self.EDGE)
             mj.mjv_connector(g, mj.mjtGeom.mjGEOM_LINE, 2.0, a, b)

@@ -21,7 +21,7 @@ import numpy as np
 from ..compiled import compiled
 from .corridor import Corridor, Wall
 from .drone import load_drone
-from .replicas import attach_replicas, one_collision_box
+from .replicas import attach_replicas, one_collision_box, one_mesh_per_colour
 from .walls import opening_polygon, wall_pieces
 
 __all__ = ["Scene", "build_scene", "drone_prefix", "opening_polygon", "WRENCH_ABOVE", "REPLICATE_ABOVE"]
@@ -167,7 +167,7 @@ def build_scene(
     wall_names = _add_corridor(spec, corridor, frames=visual)
     _add_cameras(spec)
     child, notes = _swarm_drone(spec, drone_path, visual, thrust_mode)
-    _attach_drones(spec, child, positions)
+    _attach_drones(spec, child, positions, visual)
     return _compiled_scene(spec, len(positions), wall_names, thrust_mode, drone.body_wrench, notes)
 
 
@@ -215,11 +215,14 @@ def _swarm_drone(
     return child, notes
 
 
-def _attach_drones(spec: mujoco.MjSpec, child: mujoco.MjSpec, positions: np.ndarray) -> None:
+def _attach_drones(spec: mujoco.MjSpec, child: mujoco.MjSpec, positions: np.ndarray, visual: bool) -> None:
     """Drone i at ``positions[i]`` (N, 3) with prefix ``d{i}/``: one attach each, or replicated in
-    one attach with one collision box each above ``REPLICATE_ABOVE`` drones."""
+    one attach above ``REPLICATE_ABOVE`` drones, with one collision box each and (``visual``)
+    one visual mesh per colour (:mod:`.replicas`)."""
     if len(positions) > REPLICATE_ABOVE:
         one_collision_box(child)
+        if visual:
+            one_mesh_per_colour(child)
         attach_replicas(spec, child, positions)
     else:
         for i, p in enumerate(positions):

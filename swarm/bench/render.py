@@ -1,4 +1,4 @@
-"""``swarm bench render``: off-screen video of the paper scenario (GL chosen first)."""
+"""``swarm bench render``: off-screen video of the paper scenario and of swarm1000 (GL chosen first)."""
 
 from __future__ import annotations
 
@@ -41,6 +41,7 @@ def bench_render() -> None:
             f"({steady[0]:.1f}-{steady[2]:.1f}; {mid['fps_rendered']:.1f} with the {mid['startup_s']:.1f} s worker "
             f"start-up; physics, encoding and visibility measure included)"
         )
+    _large_swarm(render_scenario)
     for camera in ("chase", "opening"):  # the whole demo: its time, and what each view showed
         with tempfile.TemporaryDirectory() as d:
             res = render_scenario(
@@ -59,3 +60,20 @@ def bench_render() -> None:
         )
         for line in visibility_lines(res["visibility"], res["measure_every"]):
             print(f"  {line}")
+
+
+def _large_swarm(render_scenario) -> None:
+    """swarm1000 at 1280x720 through its slit (4 s from t = 8 s, flown from the start): the median
+    of three clips' steady frames/s, every geom and the light overlay drawn."""
+    sc = scenario.load("swarm1000")
+    runs = []
+    for _ in range(3):
+        with tempfile.TemporaryDirectory() as d:
+            runs.append(
+                render_scenario(sc, Path(d) / "b.mp4", make_sim=build.make_sim, duration=4.0, start=8.0, progress=False)
+            )
+    steady = sorted(r["fps_steady"] for r in runs)
+    print(
+        f"render swarm1000 fast 1280x720, 4 s clip at the slit: {steady[1]:.2f} frames/s steady, median of 3 "
+        f"({steady[0]:.2f}-{steady[2]:.2f}; start-up and the 8 s flown first: {runs[1]['startup_s']:.0f} s)"
+    )

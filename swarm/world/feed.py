@@ -10,7 +10,7 @@ Both give the same numbers: the same planner calls in the same order, numpy's pr
 
 (A background thread for the planner was tried: MuJoCo releases the GIL in ``mj_step``, but the
 physics then waits for the GIL after every step, and ``paper`` flew at 23x real time instead of
-45x, on an idle core too.)
+45x, on an idle core too. A second process has no GIL to share: :mod:`swarm.world.planproc`.)
 
 References: p^(i)(t_k + j dt) = sum_k p^(k)(t_k) (j dt)^(k-i) / (k-i)! for the chain under the held
 input u (see ``swarm.world.loop``), as the product ``taylor (J*4, m+1) @ chain (m+1, 3n)``.

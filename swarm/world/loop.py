@@ -23,8 +23,9 @@ acceleration and jerk, p^(0..3):
 Paper coordinates map to the world by ``world = length_scale * paper + (0, 0, altitude)``.
 
 Speed: the planner never reads the drones, so it runs ahead of the physics
-(:mod:`swarm.world.feed`, 64 planner steps at a time during :func:`simulate`) and hands over
-each interval's references for every physics step at once. A physics step is then one compiled call (state,
+(:mod:`swarm.world.feed`, 64 planner steps at a time during :func:`simulate`, in a second process
+on a second core: :mod:`swarm.world.planproc`) and hands over each interval's references for
+every physics step at once. A physics step is then one compiled call (state,
 tracker, ``data.ctrl``: ``Tracker.on_data``), ``mj_step`` and a compiled check for wall-plane
 crossings; the products of the reference propagation stay numpy's own, so the logs are the
 same numbers as a step-by-step loop's.
@@ -61,6 +62,7 @@ from .feed import Feed, Interval, PlanFeed
 from .flightlog import FlightLog
 from .metrics import flight_metrics
 from .passages import clearance_in_opening, passage_verdicts
+from .planproc import ProcessFeed, use_process
 from .records import FlightMetrics
 from .references import DERIVATIVE_BANDWIDTH, InputDerivatives, taylor_matrices
 from .scene import Scene
@@ -179,12 +181,22 @@ class SwarmSim:
             count=self._planner_steps(),
         )
 
-    def plan_ahead(self, ahead: int = PLAN_AHEAD) -> None:
+    def plan_ahead(self, ahead: int = PLAN_AHEAD, process: bool | None = None) -> None:
         """Let the planner run ``ahead`` steps ahead of the physics (before the first step only;
-        the same numbers). ``planner`` then no longer shows the physics' time."""
+        the same numbers). ``planner`` then no longer shows the physics' time. ``process``: step
+        it in a second process (:mod:`swarm.world.planproc`; None: where that pays, on a machine
+        with a second core); :meth:`close` ends that process."""
         if self.step_count == 0 and isinstance(self.feed, PlanFeed):  # another source's references stay
-            self.feed = self._feed(ahead)
+            feed = self._feed(ahead)
+            self.feed = feed
+            if process or (process is None and use_process(feed)):
+                self.feed = ProcessFeed(feed, self._planner_steps())
             self.plan = self.feed.initial
+
+    def close(self) -> None:
+        """End the planner's process, if :meth:`plan_ahead` started one."""
+        if isinstance(self.feed, ProcessFeed):
+            self.feed.close()
 
     def _planner_steps(self) -> int:
         """Planner steps a whole run (duration plus take-off) takes: steps k with k % k_plan == 0 from t_start."""
@@ -298,19 +310,25 @@ def simulate(
     progress: bool = False,
     timeout: float | None = None,
     observer: Observer | None = None,
+    planner_process: bool | None = None,
 ) -> Flight:
     """Run the whole scenario; collect logs, contacts, passages and metrics.
 
     ``log_dt``: s between the log's rows; the scenario's ``rates.log_dt`` unless given.
-    The planner runs ``PLAN_AHEAD`` steps ahead (:meth:`SwarmSim.plan_ahead`; the same numbers).
+    The planner runs ``PLAN_AHEAD`` steps ahead (:meth:`SwarmSim.plan_ahead`; the same numbers),
+    in a second process where the machine has a core for it (:mod:`swarm.world.planproc`;
+    ``planner_process`` True or False decides instead).
     ``timeout``: s of wall time after which the run stops with ``TimeoutError``. ``observer``:
     called at every logged step with (t s, pos (N, 3), quat (N, 4) w x y z, references (N, 3)),
     e.g. a live view; it sees copies and cannot change the flight."""
-    sim.plan_ahead()
     log_dt = sim.sc.rates.log_dt if log_dt is None else log_dt
     mjwarnings.reset()
-    with single_blas_thread():
-        return _simulate(sim, log_dt, progress, timeout, observer)
+    with single_blas_thread():  # before a planner process forks: it keeps the one thread
+        sim.plan_ahead(process=planner_process)
+        try:
+            return _simulate(sim, log_dt, progress, timeout, observer)
+        finally:
+            sim.close()
 
 
 def _simulate(sim: SwarmSim, log_dt: float, progress: bool, timeout: float | None, observer: Observer | None) -> Flight:

@@ -1,0 +1,130 @@
+"""The planner on the other core: the planner's steps in a second process, beside the physics.
+
+The planner is a trajectory generator: the drones never feed back into it, so its run can be
+computed beside the physics. :class:`ProcessFeed` forks a process that owns the planner (fork
+copies it as built) and steps it through the same :class:`swarm.world.feed.PlanFeed`, writing
+each interval into a ring of slots in shared memory; the loop reads them in order. The numbers
+are the same as in one process: the same planner calls in the same order, the same products,
+with the loop's one BLAS thread (the fork inherits the limit). The planner is a quarter to a
+third of the loop: ``paper`` flies at 51x real time instead of 36x, 1,000 drones at 1.9x
+instead of 1.4x.
+
+:func:`use_process` says when: on a machine with a second core, from the main thread of a
+process that is not itself a worker (a sweep's workers already fill the cores, and a forked
+thread could hold a lock), and without communication faults (their statistics live in the
+planner, which the loop then never steps). Fork is POSIX only; elsewhere the planner stays in
+the loop's process.
+"""
+
+from __future__ import annotations
+
+import mmap
+import multiprocessing as mp
+import os
+import signal
+import sys
+import threading
+
+import numpy as np
+
+from .feed import Interval, PlanFeed
+
+__all__ = ["ProcessFeed", "use_process"]
+
+SLOTS = 64  # intervals the planner may run ahead of the physics (1,000 agents: 35 MB)
+_WAIT = 1.0  # s between checks that the planner's process is still alive
+_MESSAGE = 1024  # bytes for the planner process's error message
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def use_process(feed: PlanFeed) -> bool:
+    """Whether the planner behind ``feed`` should step in a second process (module docstring)."""
+    me = mp.current_process()
+    return (
+        feed.planner.comm is None
+        and threading.current_thread() is threading.main_thread()
+        and sys.platform != "win32"
+        and "fork" in mp.get_all_start_methods()
+        and _cores() >= 2
+        and not me.daemon
+        and mp.parent_process() is None
+    )
+
+
+class ProcessFeed:
+    """The intervals of ``feed`` (a :class:`PlanFeed` that has not stepped yet), computed in a
+    forked process; ``count`` intervals, then :meth:`close`. A planner that fails there raises
+    ``RuntimeError`` here, with its message."""
+
+    def __init__(self, feed: PlanFeed, count: int):
+        self.initial = feed.initial
+        x, u, after = feed.initial.x, feed.initial.u, feed.initial.after
+        self._shapes = [feed.initial.refs.shape, x.shape, u.shape, after[1].shape, after[2].shape, after[3].shape]
+        sizes = [int(np.prod(s)) for s in self._shapes]
+        self._offsets = np.cumsum([3, *sizes])  # slot: [status, t, after's t | refs | x | u | after's x, u, sigma]
+        self._slot = int(self._offsets[-1])
+        self._buf = mmap.mmap(-1, 8 * self._slot * SLOTS + _MESSAGE)  # anonymous, shared with the fork
+        self._ring = np.frombuffer(self._buf, dtype=float, count=self._slot * SLOTS).reshape(SLOTS, self._slot)
+        ctx = mp.get_context("fork")
+        self._free, self._full = ctx.Semaphore(SLOTS), ctx.Semaphore(0)
+        self._count, self._read = count, 0
+        self._proc = ctx.Process(target=self._produce, args=(feed,), daemon=True, name="swarm-planner")
+        self._proc.start()
+
+    def _views(self, row: np.ndarray) -> list[np.ndarray]:
+        o = self._offsets
+        return [row[o[k] : o[k + 1]].reshape(s) for k, s in enumerate(self._shapes)]
+
+    def _produce(self, feed: PlanFeed) -> None:
+        """The forked process: step the planner, each interval into the next free slot (its
+        status 1 once written); a failure leaves its message and wakes the loop."""
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's: it closes this process
+        try:
+            for k in range(self._count):
+                iv = feed.next()
+                self._free.acquire()
+                row = self._ring[k % SLOTS]
+                row[1], row[2] = iv.t, iv.after[0]
+                for view, value in zip(self._views(row), (iv.refs, iv.x, iv.u, *iv.after[1:])):
+                    view[...] = value
+                row[0] = 1.0
+                self._full.release()
+        except BaseException as exc:  # to the loop, which raises it
+            text = f"{type(exc).__name__}: {exc}".encode()[: _MESSAGE - 1] or b"failed"
+            at = 8 * self._slot * SLOTS
+            self._buf[at : at + len(text)] = text
+            self._full.release()
+            os._exit(1)
+        os._exit(0)  # no atexit handlers or finalizers of the parent's objects in the fork
+
+    def next(self) -> Interval:
+        """The next planner step's interval (copies: the slot is free for the planner again)."""
+        if self._read >= self._count:
+            raise RuntimeError(f"the planner's process computed the run's {self._count} steps; asked for another")
+        while not self._full.acquire(timeout=_WAIT):
+            if not self._proc.is_alive():
+                if self._full.acquire(timeout=0):
+                    break
+                raise RuntimeError("the planner's process exited before the run's end")
+        row = self._ring[self._read % SLOTS]
+        if row[0] != 1.0:  # the planner failed before writing this interval
+            raw = bytes(self._buf[8 * self._slot * SLOTS :]).split(b"\0", 1)[0]
+            raise RuntimeError(f"planner: {raw.decode(errors='replace')}")
+        refs, x, u, ax, au, sw = (v.copy() for v in self._views(row))
+        iv = Interval(t=float(row[1]), refs=refs, x=x, u=u, after=(float(row[2]), ax, au, sw))
+        row[0] = 0.0
+        self._read += 1
+        self._free.release()
+        return iv
+
+    def close(self) -> None:
+        """Stop the planner's process (finished or not); the ring is freed with this feed."""
+        if self._proc.is_alive():
+            self._proc.terminate()
+        self._proc.join()

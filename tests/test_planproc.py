@@ -1,0 +1,81 @@
+"""The planner in a second process: the same flight to the bit, its failures raised by the loop,
+no process left behind, and the cases where the planner stays in the loop's process."""
+
+import multiprocessing as mp
+import os
+import threading
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import swarm
+from swarm import build
+from swarm.world import loop
+from swarm.world.planproc import ProcessFeed, use_process
+
+
+def _sim(sc):
+    return build.make_sim(sc, visual=False, gains=build.make_gains(sc))
+
+
+def _fly(sc, process: bool):
+    sim = _sim(sc)
+    return sim, loop.simulate(sim, planner_process=process)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return swarm.load_scenario("paper")
+
+
+@pytest.mark.slow
+def test_the_planner_in_a_process_flies_the_same_flight_to_the_bit(paper):
+    sc = replace(paper, duration=12.0)  # the slit and its crossing
+    (s0, one), (s1, two) = _fly(sc, False), _fly(sc, True)
+    assert type(s0.feed).__name__ == "PlanFeed" and isinstance(s1.feed, ProcessFeed)
+    assert one.log.keys() == two.log.keys()
+    for k in one.log:
+        np.testing.assert_array_equal(one.log[k], two.log[k], err_msg=k)
+    a, b = one.metrics.as_json(), two.metrics.as_json()
+    for key in ("wall_time_s", "real_time_factor"):
+        a.pop(key), b.pop(key)
+    assert a == b
+    assert not mp.active_children()  # the planner's process ended with the run
+
+
+def test_a_planner_that_fails_in_its_process_is_raised_by_the_loop(paper):
+    sim = _sim(replace(paper, duration=2.0))
+    step, calls = sim.planner.step, []
+
+    def failing_step():
+        calls.append(1)
+        if len(calls) > 100:
+            raise FloatingPointError("the state is not finite")
+        step()
+
+    sim.planner.step = failing_step  # forked with the planner
+    with pytest.raises(RuntimeError, match=r"^planner: FloatingPointError: the state is not finite$"):
+        loop.simulate(sim, planner_process=True)
+    assert not calls  # the loop's own planner never stepped: its process did
+    assert not mp.active_children()
+
+
+def test_a_run_past_its_timeout_leaves_no_planner_process(paper):
+    sim = _sim(paper)
+    with pytest.raises(TimeoutError):
+        loop.simulate(sim, timeout=1e-6, planner_process=True)
+    assert not mp.active_children()
+
+
+def test_the_planner_stays_in_the_loops_process_from_a_thread_and_with_comm_faults(paper):
+    sim = _sim(replace(paper, duration=1.0))
+    feed = sim._feed(loop.PLAN_AHEAD)
+    assert use_process(feed) == (len(os.sched_getaffinity(0)) >= 2)
+    seen = []
+    worker = threading.Thread(target=lambda: seen.append(use_process(feed)))
+    worker.start()
+    worker.join()
+    assert seen == [False]  # a forked thread could hold a lock the planner needs
+    faulty = swarm.load_scenario("paper", overrides={"disturbance.comm.packet_loss": 0.2})
+    assert not use_process(_sim(faulty)._feed(loop.PLAN_AHEAD))  # their statistics live in the planner

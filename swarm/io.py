@@ -59,17 +59,23 @@ def write_json(path, data: dict) -> None:
         tmp.write_text(json.dumps(to_plain(data), indent=2) + "\n")
 
 
-NPZ_LEVEL = 1  # zlib level of log.npz: a 1,000-drone log compresses 2.4x faster than at numpy's 6, 4 % larger
+NPZ_LEVEL = 1  # zlib level of a large .npz: a 1,000-drone log compresses 2.4x faster than at numpy's 6, 4 % larger
+COMPRESS_ABOVE = 64e6  # bytes of arrays above which an .npz is compressed (a 1,000-drone log: to 2/5)
 
 
 def write_npz(path, **arrays) -> None:
-    """``arrays`` into a compressed ``.npz`` (what ``np.savez_compressed`` writes, read by
-    ``np.load``) at zlib level ``NPZ_LEVEL``; numpy's own writer has no level to set."""
+    """``arrays`` into an ``.npz`` (read by ``np.load``): compressed at zlib level ``NPZ_LEVEL``
+    when they hold more than ``COMPRESS_ABOVE`` bytes, else stored. A log of floats compresses
+    little when it is small (swarm70's 25 MB to 20 MB, in 0.6 s of a 3 s run) and well when it
+    is a large, regular formation's; numpy's own writers have no level to set."""
+    values = {name: np.asanyarray(v) for name, v in arrays.items()}
+    deflate = sum(v.nbytes for v in values.values()) > COMPRESS_ABOVE
+    method = zipfile.ZIP_DEFLATED if deflate else zipfile.ZIP_STORED
     with atomic_path(path, suffix=".npz") as tmp:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=NPZ_LEVEL) as zf:
-            for name, value in arrays.items():
+        with zipfile.ZipFile(tmp, "w", compression=method, compresslevel=NPZ_LEVEL if deflate else None) as zf:
+            for name, value in values.items():
                 with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
-                    np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+                    np.lib.format.write_array(fh, value, allow_pickle=False)
 
 
 def output_dir(directory: str | os.PathLike, create: bool = True) -> Path:

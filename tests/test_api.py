@@ -202,3 +202,25 @@ def test_example_script_runs(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "flat-slit" in r.stdout and "passed" in r.stdout
     assert (tmp_path / "scenario.toml").is_file()
+
+
+def test_npz_is_stored_when_small_compressed_when_large_and_reads_back_exactly(tmp_path, monkeypatch):
+    """log.npz: what np.load reads, bit for bit; a large log deflated (a 1,000-drone log to 2/5),
+    a small one stored (compressing swarm70's floats saves a fifth and costs 0.6 s of its 3 s)."""
+    import zipfile
+
+    rng = np.random.default_rng(0)
+    arrays = {"pos": rng.normal(size=(50, 7, 3)), "t": np.arange(50) * 0.02, "empty": np.zeros((0, 3))}
+    for limit, method in ((1e9, zipfile.ZIP_STORED), (0.0, zipfile.ZIP_DEFLATED)):
+        monkeypatch.setattr(swarm.io, "COMPRESS_ABOVE", limit)
+        path = tmp_path / f"{method}.npz"
+        swarm.io.write_npz(path, **arrays)
+        with zipfile.ZipFile(path) as zf:
+            assert {i.compress_type for i in zf.infolist()} == {method}
+        back = np.load(path)
+        assert sorted(back.files) == sorted(arrays)
+        for k, v in arrays.items():
+            assert back[k].dtype == v.dtype and np.array_equal(back[k], v)
+    with pytest.raises(ValueError):  # an object array is refused, and no file is left under the name
+        swarm.io.write_npz(tmp_path / "bad.npz", x=np.array([{"a": 1}], dtype=object))
+    assert not (tmp_path / "bad.npz").exists() and len(list(tmp_path.iterdir())) == 2

@@ -8,6 +8,7 @@ module maps each subcommand to its body and every refusal to one line.
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 
@@ -32,7 +33,7 @@ from .commands import one_line as _one_line
 from .errors import SwarmError
 from .media.gl import GLError
 
-__all__ = ["main"]
+__all__ = ["main", "entry"]
 
 _INPUT_ERRORS = (SwarmError, GLError, FileNotFoundError)  # every refusal the library makes, and a missing file
 
@@ -60,6 +61,25 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def entry() -> None:
+    """The ``swarm`` console script: :func:`main`, then leave without the interpreter's teardown
+    (0.27 s of a warm 1.9 s ``swarm run``: LLVM's, MuJoCo's and numpy's objects freed one by one).
+    Every file a command writes is closed when it returns; stdout and stderr are flushed here."""
+    try:
+        rc = main()
+    except SystemExit as exc:  # argparse's --help, --version and usage errors (it printed them)
+        rc = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    except BrokenPipeError:  # the reader left (swarm scenarios | head): no traceback, as a pipe's writer does
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        rc = 1
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (BrokenPipeError, ValueError):  # a reader that left (swarm scenarios | head), a closed stream
+            pass
+    os._exit(rc)
+
+
 _COMMANDS = {
     "scenarios": cmd_scenarios,
     "check": cmd_check,
@@ -76,4 +96,4 @@ _COMMANDS = {
 }
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

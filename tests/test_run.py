@@ -270,3 +270,38 @@ def test_start_from_the_ground_with_takeoff(tmp_path):
     np.testing.assert_allclose(log["ref_star"][before], np.broadcast_to(log["ref_star"][before][-1], log["ref_star"][before].shape))
     assert before.sum() > 100
     assert log["pos"][0, :, 2].max() < 0.2  # on the floor at first
+
+
+def _script(*args: str, **kw):
+    """``swarm ARGS`` through the console script's entry point, in a fresh interpreter."""
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-c", "from swarm.cli import entry; entry()", *args],
+                          capture_output=True, text=True, timeout=120, **kw)
+
+
+def test_the_console_script_keeps_each_exit_status_and_its_output():
+    """entry() leaves through os._exit after main: the output is flushed and the status kept, from
+    argparse's own exits too."""
+    ok = _script("--version")
+    assert ok.returncode == 0 and ok.stdout.startswith("swarm ")
+    help_ = _script("scenarios", "--help")
+    assert help_.returncode == 0 and "usage: swarm scenarios" in help_.stdout
+    usage = _script("--bogus")
+    assert usage.returncode == 2 and "error" in usage.stderr
+    bad = _script("run", "nope")
+    assert bad.returncode == 2 and bad.stderr.strip().endswith("or give a path to a .toml file")
+    listing = _script("scenarios")
+    assert listing.returncode == 0 and listing.stdout.count("\n") >= 4 and "swarm1000" in listing.stdout
+
+
+def test_a_reader_that_leaves_the_pipe_gets_no_traceback():
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-c", "from swarm.cli import entry; entry()", "scenarios"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p.stdout.close()  # as `swarm scenarios | head -0` would
+    err = p.stderr.read()
+    assert p.wait(timeout=120) == 1 and "Traceback" not in err and err == ""

@@ -44,7 +44,7 @@ def test_the_planner_in_a_process_flies_the_same_flight_to_the_bit(paper):
     assert not mp.active_children()  # the planner's process ended with the run
 
 
-def test_a_planner_that_fails_in_its_process_is_raised_by_the_loop(paper):
+def test_a_planner_that_fails_in_its_process_raises_its_exception_in_the_loop(paper):
     sim = _sim(replace(paper, duration=2.0))
     step, calls = sim.planner.step, []
 
@@ -55,7 +55,7 @@ def test_a_planner_that_fails_in_its_process_is_raised_by_the_loop(paper):
         step()
 
     sim.planner.step = failing_step  # forked with the planner
-    with pytest.raises(RuntimeError, match=r"^planner: FloatingPointError: the state is not finite$"):
+    with pytest.raises(FloatingPointError, match=r"^the state is not finite$"):
         loop.simulate(sim, planner_process=True)
     assert not calls  # the loop's own planner never stepped: its process did
     assert not mp.active_children()
@@ -79,3 +79,23 @@ def test_the_planner_stays_in_the_loops_process_from_a_thread_and_with_comm_faul
     assert seen == [False]  # a forked thread could hold a lock the planner needs
     faulty = swarm.load_scenario("paper", overrides={"disturbance.comm.packet_loss": 0.2})
     assert not use_process(_sim(faulty)._feed(loop.PLAN_AHEAD))  # their statistics live in the planner
+
+
+def test_a_numerical_failure_in_the_planners_process_is_the_clis_one_line(tmp_path, monkeypatch, capsys):
+    """The CLI turns numpy's RuntimeWarnings into one line and exit 2; from the planner's process too."""
+    from swarm.cli import main
+    from swarm.planning.planner import Planner
+
+    step, calls = Planner.step, [0]
+
+    def overflowing(self):
+        calls[0] += 1
+        if calls[0] > 50:
+            np.multiply(np.array([1e308]), 1e308)  # numpy's overflow warning, an error under the CLI
+        step(self)
+
+    monkeypatch.setattr(Planner, "step", overflowing)
+    assert main(["run", "paper", "--quiet", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("swarm run: error: numerical failure (overflow encountered in multiply)") and "\n" not in err
+    assert not (tmp_path / "run" / "metrics.json").exists() and not mp.active_children()

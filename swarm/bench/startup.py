@@ -28,7 +28,7 @@ __all__ = ["bench_startup", "phase_times", "PHASES"]
 PHASES = ("import", "scenario", "preflight", "gains", "planner", "scene", "compile", "loop", "save")
 _WARM_REPS, _COLD_REPS = 5, 3
 _CHILD = "import sys; from swarm.bench.startup import _child; _child(sys.argv[1], sys.argv[2])"
-_RUN = "import sys; from swarm.cli import main; sys.exit(main(sys.argv[1:]))"
+_RUN = "from swarm.cli import entry; entry()"  # the console script's own entry point
 
 
 def phase_times(name: str, out: str) -> dict:

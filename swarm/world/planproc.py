@@ -21,6 +21,7 @@ from __future__ import annotations
 import mmap
 import multiprocessing as mp
 import os
+import pickle
 import signal
 import sys
 import threading
@@ -33,7 +34,7 @@ __all__ = ["ProcessFeed", "use_process"]
 
 SLOTS = 64  # intervals the planner may run ahead of the physics (1,000 agents: 35 MB)
 _WAIT = 1.0  # s between checks that the planner's process is still alive
-_MESSAGE = 1024  # bytes for the planner process's error message
+_MESSAGE = 65536  # bytes for the planner process's exception (pickled)
 
 
 def _cores() -> int:
@@ -60,7 +61,7 @@ def use_process(feed: PlanFeed) -> bool:
 class ProcessFeed:
     """The intervals of ``feed`` (a :class:`PlanFeed` that has not stepped yet), computed in a
     forked process; ``count`` intervals, then :meth:`close`. A planner that fails there raises
-    ``RuntimeError`` here, with its message."""
+    its exception here, as the planner in this process would."""
 
     def __init__(self, feed: PlanFeed, count: int):
         self.initial = feed.initial
@@ -95,10 +96,17 @@ class ProcessFeed:
                     view[...] = value
                 row[0] = 1.0
                 self._full.release()
-        except BaseException as exc:  # to the loop, which raises it
-            text = f"{type(exc).__name__}: {exc}".encode()[: _MESSAGE - 1] or b"failed"
+        except BaseException as exc:  # to the loop, which raises it as it is (a RuntimeWarning made an
+            # error by the CLI stays one: its one line, exit 2)
+            try:
+                blob = pickle.dumps(exc)
+            except Exception:  # an exception that does not pickle: its type and text
+                blob = pickle.dumps(RuntimeError(f"planner: {type(exc).__name__}: {exc}"))
+            if len(blob) > _MESSAGE - 8:
+                blob = pickle.dumps(RuntimeError(f"planner: {type(exc).__name__}: {str(exc)[:1000]}"))
             at = 8 * self._slot * SLOTS
-            self._buf[at : at + len(text)] = text
+            self._buf[at : at + 8] = len(blob).to_bytes(8, "little")
+            self._buf[at + 8 : at + 8 + len(blob)] = blob
             self._full.release()
             os._exit(1)
         os._exit(0)  # no atexit handlers or finalizers of the parent's objects in the fork
@@ -113,9 +121,10 @@ class ProcessFeed:
                     break
                 raise RuntimeError("the planner's process exited before the run's end")
         row = self._ring[self._read % SLOTS]
-        if row[0] != 1.0:  # the planner failed before writing this interval
-            raw = bytes(self._buf[8 * self._slot * SLOTS :]).split(b"\0", 1)[0]
-            raise RuntimeError(f"planner: {raw.decode(errors='replace')}")
+        if row[0] != 1.0:  # the planner failed before writing this interval: its exception
+            at = 8 * self._slot * SLOTS
+            size = int.from_bytes(self._buf[at : at + 8], "little")
+            raise pickle.loads(self._buf[at + 8 : at + 8 + size])
         refs, x, u, ax, au, sw = (v.copy() for v in self._views(row))
         iv = Interval(t=float(row[1]), refs=refs, x=x, u=u, after=(float(row[2]), ax, au, sw))
         row[0] = 0.0

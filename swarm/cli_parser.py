@@ -203,8 +203,10 @@ def _add_sweep(sub) -> None:
 
 
 def _add_bench(sub) -> None:
-    b = sub.add_parser("bench", help="benchmarks (planner, physics, run, render, design, sweep, startup, scale)")
-    b.add_argument("what", choices=("planner", "physics", "run", "render", "design", "sweep", "startup", "scale"))
+    from .bench import BENCHMARKS  # names only: a benchmark's module is imported when it runs
+
+    b = sub.add_parser("bench", help=f"benchmarks ({', '.join(BENCHMARKS)})")
+    b.add_argument("what", choices=tuple(BENCHMARKS))
 
 
 def build_parser() -> argparse.ArgumentParser:

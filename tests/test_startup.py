@@ -193,3 +193,16 @@ def test_a_flight_compiles_each_kernel_once(tmp_path):
     for name in ("swarm.planning.laws.rhs_into", "swarm.planning.laws.implicit_step_into",
                  "swarm.planning.fused._implicit_step", "swarm.world.tracker.track_from_data"):
         assert used.get(name) == 1, name
+
+
+def test_every_benchmark_the_cli_offers_is_one_it_runs():
+    """`swarm bench WHAT`: the parser's choices are the registered benchmarks, each an importable function."""
+    import importlib
+
+    from swarm.bench import BENCHMARKS
+    from swarm.cli import _parser
+
+    bench = next(a for a in _parser()._subparsers._group_actions[0].choices["bench"]._actions if a.dest == "what")
+    assert set(bench.choices) == set(BENCHMARKS)
+    for module, func in BENCHMARKS.values():
+        assert callable(getattr(importlib.import_module(f"swarm.bench.{module}"), func))

@@ -1,4 +1,4 @@
-"""Benchmarks (commands, not tests): ``swarm bench planner|physics|run|render|design|sweep|startup``.
+"""Benchmarks (commands, not tests): ``swarm bench planner|physics|run|render|design|sweep|startup|scale``.
 
 One module per benchmark, imported when it runs: ``bench render`` must choose the GL back-end
 before anything imports MuJoCo, which the world layer does at import. Each prints its figures
@@ -22,6 +22,7 @@ BENCHMARKS = {
     "design": ("design", "bench_design"),
     "sweep": ("sweep", "bench_sweep"),
     "startup": ("startup", "bench_startup"),
+    "scale": ("scale", "bench_scale"),
 }
 
 

@@ -55,8 +55,10 @@ def test_a_planner_that_fails_in_its_process_raises_its_exception_in_the_loop(pa
         step()
 
     sim.planner.step = failing_step  # forked with the planner
-    with pytest.raises(FloatingPointError, match=r"^the state is not finite$"):
+    with pytest.raises(FloatingPointError, match=r"^the state is not finite") as raised:
         loop.simulate(sim, planner_process=True)
+    assert str(raised.value) == "the state is not finite"  # its own text; where it happened in a note
+    assert "in the planner's process" in raised.value.__notes__[0] and "failing_step" in raised.value.__notes__[0]
     assert not calls  # the loop's own planner never stepped: its process did
     assert not mp.active_children()
 
@@ -99,3 +101,30 @@ def test_a_numerical_failure_in_the_planners_process_is_the_clis_one_line(tmp_pa
     err = capsys.readouterr().err.strip()
     assert err.startswith("swarm run: error: numerical failure (overflow encountered in multiply)") and "\n" not in err
     assert not (tmp_path / "run" / "metrics.json").exists() and not mp.active_children()
+
+
+def test_the_planners_process_ends_when_the_loops_process_is_killed(tmp_path):
+    """SIGKILL gives the loop no chance to close: the kernel's parent-death signal ends the planner."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = ("import sys, swarm; from swarm import build; from swarm.world import loop; "
+            "sc = swarm.load_scenario('paper'); sim = build.make_sim(sc, visual=False, gains=build.make_gains(sc)); "
+            "sim.plan_ahead(process=True); print(sim.feed._proc.pid, flush=True); import time; time.sleep(60)")
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, cwd=tmp_path)
+    child = int(parent.stdout.readline())
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait(timeout=30)
+
+    def running() -> bool:  # a zombie (exited, not yet reaped by init) does not run
+        try:
+            return open(f"/proc/{child}/stat").read().split()[2] != "Z"
+        except FileNotFoundError:
+            return False
+
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and running():
+        time.sleep(0.05)
+    assert not running(), "the planner's process outlived the loop's"

@@ -324,8 +324,8 @@ def simulate(
     log_dt = sim.sc.rates.log_dt if log_dt is None else log_dt
     mjwarnings.reset()
     with single_blas_thread():  # before a planner process forks: it keeps the one thread
-        sim.plan_ahead(process=planner_process)
         try:
+            sim.plan_ahead(process=planner_process)
             return _simulate(sim, log_dt, progress, timeout, observer)
         finally:
             sim.close()

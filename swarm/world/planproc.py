@@ -9,11 +9,11 @@ with the loop's one BLAS thread (the fork inherits the limit). The planner is a 
 third of the loop: ``paper`` flies at 51x real time instead of 36x, 1,000 drones at 1.9x
 instead of 1.4x.
 
-:func:`use_process` says when: on a machine with a second core, from the main thread of a
-process that is not itself a worker (a sweep's workers already fill the cores, and a forked
-thread could hold a lock), and without communication faults (their statistics live in the
-planner, which the loop then never steps). Fork is POSIX only; elsewhere the planner stays in
-the loop's process.
+:func:`use_process` says when: on Linux with a second core, from a process that runs one thread
+(another thread could hold a lock at the fork: a live view's server, a notebook's kernel) and is
+not itself a worker (a sweep's workers already fill the cores), and without communication faults
+(their statistics live in the planner, which the loop then never steps); elsewhere the planner
+stays in the loop's process. The planner's process ends with the loop's, however that ends.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ import pickle
 import signal
 import sys
 import threading
+import traceback
+import weakref
 
 import numpy as np
 
@@ -49,9 +51,8 @@ def use_process(feed: PlanFeed) -> bool:
     me = mp.current_process()
     return (
         feed.planner.comm is None
-        and threading.current_thread() is threading.main_thread()
-        and sys.platform != "win32"
-        and "fork" in mp.get_all_start_methods()
+        and threading.active_count() == 1  # no other thread that could hold a lock at the fork
+        and sys.platform.startswith("linux")  # macOS forks, but its Accelerate BLAS may crash in the child
         and _cores() >= 2
         and not me.daemon
         and mp.parent_process() is None
@@ -75,8 +76,10 @@ class ProcessFeed:
         ctx = mp.get_context("fork")
         self._free, self._full = ctx.Semaphore(SLOTS), ctx.Semaphore(0)
         self._count, self._read = count, 0
+        self._parent = os.getpid()
         self._proc = ctx.Process(target=self._produce, args=(feed,), daemon=True, name="swarm-planner")
         self._proc.start()
+        self._stop = weakref.finalize(self, _stop, self._proc)  # also when a loop drops this feed unclosed
 
     def _views(self, row: np.ndarray) -> list[np.ndarray]:
         o = self._offsets
@@ -84,12 +87,19 @@ class ProcessFeed:
 
     def _produce(self, feed: PlanFeed) -> None:
         """The forked process: step the planner, each interval into the next free slot (its
-        status 1 once written); a failure leaves its message and wakes the loop."""
+        status 1 once written); a failure leaves its exception and wakes the loop. It ends with
+        the loop's process, however that ends (killed too: the kernel's parent-death signal, and
+        the parent's pid checked while it waits for a slot)."""
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's: it closes this process
+        _die_with_parent()
+        if os.getppid() != self._parent:  # the parent died before the signal was asked for
+            os._exit(1)
         try:
             for k in range(self._count):
                 iv = feed.next()
-                self._free.acquire()
+                while not self._free.acquire(timeout=_WAIT):
+                    if os.getppid() != self._parent:
+                        os._exit(1)
                 row = self._ring[k % SLOTS]
                 row[1], row[2] = iv.t, iv.after[0]
                 for view, value in zip(self._views(row), (iv.refs, iv.x, iv.u, *iv.after[1:])):
@@ -98,12 +108,7 @@ class ProcessFeed:
                 self._full.release()
         except BaseException as exc:  # to the loop, which raises it as it is (a RuntimeWarning made an
             # error by the CLI stays one: its one line, exit 2)
-            try:
-                blob = pickle.dumps(exc)
-            except Exception:  # an exception that does not pickle: its type and text
-                blob = pickle.dumps(RuntimeError(f"planner: {type(exc).__name__}: {exc}"))
-            if len(blob) > _MESSAGE - 8:
-                blob = pickle.dumps(RuntimeError(f"planner: {type(exc).__name__}: {str(exc)[:1000]}"))
+            blob = _pickled(exc, traceback.format_exc())
             at = 8 * self._slot * SLOTS
             self._buf[at : at + 8] = len(blob).to_bytes(8, "little")
             self._buf[at + 8 : at + 8 + len(blob)] = blob
@@ -119,12 +124,17 @@ class ProcessFeed:
             if not self._proc.is_alive():
                 if self._full.acquire(timeout=0):
                     break
-                raise RuntimeError("the planner's process exited before the run's end")
+                raise RuntimeError(
+                    f"the planner's process exited before the run's end (exit code {self._proc.exitcode}; "
+                    "-9: killed, often for memory)"
+                )
         row = self._ring[self._read % SLOTS]
         if row[0] != 1.0:  # the planner failed before writing this interval: its exception
             at = 8 * self._slot * SLOTS
             size = int.from_bytes(self._buf[at : at + 8], "little")
-            raise pickle.loads(self._buf[at + 8 : at + 8 + size])
+            exc, trace = pickle.loads(self._buf[at + 8 : at + 8 + size])
+            exc.add_note(f"in the planner's process:\n{trace}")
+            raise exc
         refs, x, u, ax, au, sw = (v.copy() for v in self._views(row))
         iv = Interval(t=float(row[1]), refs=refs, x=x, u=u, after=(float(row[2]), ax, au, sw))
         row[0] = 0.0
@@ -134,6 +144,34 @@ class ProcessFeed:
 
     def close(self) -> None:
         """Stop the planner's process (finished or not); the ring is freed with this feed."""
-        if self._proc.is_alive():
-            self._proc.terminate()
-        self._proc.join()
+        self._stop()
+
+
+def _stop(proc) -> None:
+    if proc.is_alive():
+        proc.terminate()
+    proc.join()
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to send this process SIGKILL when its parent dies (prctl PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # no prctl: the pid check while waiting still ends it
+        pass
+
+
+def _pickled(exc: BaseException, trace: str) -> bytes:
+    """``(exc, trace)`` pickled so that it loads back: else a RuntimeError with its type and text;
+    at most ``_MESSAGE`` bytes."""
+    for candidate in (exc, RuntimeError(f"planner: {type(exc).__name__}: {str(exc)[:2000]}")):
+        try:
+            blob = pickle.dumps((candidate, trace[-20000:]))
+            pickle.loads(blob)
+        except Exception:
+            continue
+        if len(blob) <= _MESSAGE - 8:
+            return blob
+    return pickle.dumps((RuntimeError(f"planner: {type(exc).__name__}"), ""))

@@ -190,3 +190,31 @@ def test_a_drawn_replicated_swarm_flies_as_the_undrawn_one():
         if visual:
             assert m.ngeom < 7 * n + 20  # a few meshes per drone, not its dozen primitives
     assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("visual", [False, True])
+def test_a_replicated_drone_with_mesh_files_in_its_own_folder_builds(tmp_path, visual):
+    """A Menagerie-style drone: its meshes in a folder beside it (``meshdir``), read relative to the
+    drone file, not to where the swarm is built; the drawn meshes keep their colours."""
+    import trimesh
+
+    (tmp_path / "assets").mkdir()
+    trimesh.creation.box(extents=(0.14, 0.14, 0.04)).export(tmp_path / "assets" / "plate.obj")
+    text = DRONE.read_text()
+    text = text.replace('<compiler autolimits="true" angle="radian"/>',
+                        '<compiler autolimits="true" angle="radian" meshdir="assets"/>')
+    text = text.replace('<material name="frame"', '<mesh name="plate" file="plate.obj"/>\n    <material name="frame"')
+    text = text.replace('<geom name="plate" class="visual" type="box" size="0.07 0.07 0.02" material="frame"/>',
+                        '<geom name="plate" class="visual" type="mesh" mesh="plate" material="frame" rgba="0 1 0 1"/>')
+    assert 'mesh="plate"' in text and 'meshdir="assets"' in text
+    drone = tmp_path / "drone.xml"
+    drone.write_text(text)
+    n = REPLICATE_ABOVE + 1
+    pos = np.column_stack([2.0 * (np.arange(n) % 11), 2.0 * (np.arange(n) // 11), np.full(n, 3.0)])
+    scene = build_scene(None, drone, pos, visual=visual)
+    m = scene.model
+    assert scene.n_drones == n
+    if visual:  # the plate's own rgba (green) over its material's: one mesh of that colour per drone
+        drawn = (m.geom_group < 3) & (scene.geom_drone == 0)
+        colours = {tuple(np.round(m.geom_rgba[g], 3)) for g in np.flatnonzero(drawn)}
+        assert (0.0, 1.0, 0.0, 1.0) in colours

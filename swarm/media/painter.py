@@ -103,8 +103,10 @@ class Painter:
         k = self.trail_len
         self.trail_points = np.unique(np.linspace(0, k - 1, 5 if self.large else k).round().astype(int))
         # every geom and site of the model, a pane per wall and the overlay: nothing left out
-        extra = self.n * (len(self.trail_points) + 1) + (1 if self.large else 3) * len(self.edges)
-        max_geom = model.ngeom + model.nsite + len(sim.sc.corridor.walls if sim.sc.corridor else ()) + extra
+        self.overlay_geoms = self.n * (len(self.trail_points) + 1) + (1 if self.large else 3) * len(self.edges)
+        walls = len(sim.sc.corridor.walls) if sim.sc.corridor else 0
+        # a spatial tendon draws a geom per segment: at most one per wrap and one per tendon
+        max_geom = model.ngeom + model.nsite + model.nwrap + model.ntendon + walls + self.overlay_geoms
         self.renderer = mujoco.Renderer(model, job.height, job.width, max_geom=max_geom)  # after the settings
         self.seg_renderer = self.renderer
         if model.vis.quality.offsamples and job.measure_every:
@@ -270,7 +272,8 @@ class Painter:
                     np.eye(3).ravel(),
                     self.pane[k],
                 )
-        self._overlay(scn, pos, targets)
+        if scn.maxgeom - scn.ngeom >= self.overlay_geoms:  # sized for it: a scene never overflows
+            self._overlay(scn, pos, targets)
         img = r.render()
         rec = self.rec[name]
         rec[0].append(pose.pos)

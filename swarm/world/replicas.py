@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -25,6 +26,7 @@ def attach_replicas(spec: mujoco.MjSpec, child: mujoco.MjSpec, positions: np.nda
     ``MjSpec.attach`` costs time in proportion to the drones already attached: N attaches cost
     O(N^2) (67 s for 1,000 drones), this costs O(N) (about 1 s). MJCF keeps 6 significant digits of
     the drone file's own numbers (the test compares the compiled drones with the attach path's)."""
+    _absolute_files(child)
     one = mujoco.MjSpec()
     one.copy_during_attach = True
     for f in (a for a in dir(spec.option) if not a.startswith("_")):  # no attach conflict below
@@ -48,6 +50,20 @@ def attach_replicas(spec: mujoco.MjSpec, child: mujoco.MjSpec, positions: np.nda
             sensor.append(_renamed(copy.deepcopy(s), i))
     drones = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
     spec.attach(drones, frame=spec.worldbody.add_frame(), prefix="d")
+
+
+def _absolute_files(child: mujoco.MjSpec) -> None:
+    """The drone's mesh, texture and height-field files as absolute paths: its MJCF, read back from a
+    string, has no folder of its own (``meshdir`` and ``texturedir`` relative to the drone file)."""
+    base = Path(child.modelfiledir or ".")
+    for elements, sub in (
+        (child.meshes, child.meshdir),
+        (child.hfields, child.meshdir),
+        (child.textures, child.texturedir),
+    ):
+        for el in elements:
+            if el.file and not Path(el.file).is_absolute():
+                el.file = str((base / (sub or "") / el.file).resolve())
 
 
 _NAME_REFS = ("name", "site", "objname", "refname", "body", "joint", "geom", "target")
@@ -131,18 +147,21 @@ def one_mesh_per_colour(child: mujoco.MjSpec) -> None:
     groups: dict[tuple, list] = {}
     for g in geoms:
         mat = int(m.geom_matid[g])
-        rgba = m.mat_rgba[mat] if mat >= 0 else m.geom_rgba[g]
         part = _part(m, int(m.geom_type[g]), m.geom_size[g], m.geom_pos[g], m.geom_quat[g], g)
-        groups.setdefault((mat, *np.round(rgba, 6)), []).append(part)
+        groups.setdefault((mat, *np.round(_drawn_rgba(m, mat, m.geom_rgba[g]), 6)), []).append(part)
     for s in sites:
+        mat = int(m.site_matid[s])
         part = _part(m, int(m.site_type[s]), m.site_size[s], m.site_pos[s], m.site_quat[s], None)
-        groups.setdefault((-1, *np.round(m.site_rgba[s], 6)), []).append(part)
+        groups.setdefault((mat, *np.round(_drawn_rgba(m, mat, m.site_rgba[s]), 6)), []).append(part)
     if len(geoms) + len(sites) <= len(groups):
         return
     trial = child.copy()
     _merge(trial, geoms, sites, groups, m)
     fields = ("body_mass", "body_inertia", "body_ipos", "body_iquat")
-    after = trial.compile()
+    try:
+        after = trial.compile()
+    except ValueError:  # a merged mesh MuJoCo refuses: the drone stays as it is
+        return
     if all(np.array_equal(getattr(m, f), getattr(after, f)) for f in fields):
         _merge(child, geoms, sites, groups, m)
 
@@ -167,6 +186,15 @@ def _merge(sp: mujoco.MjSpec, geoms: list[int], sites: list[int], groups: dict, 
         geom.density = 0.0
         if mat >= 0:
             geom.material = m.material(mat).name
+
+
+_DEFAULT_RGBA = np.array([0.5, 0.5, 0.5, 1.0], np.float32)
+
+
+def _drawn_rgba(m: mujoco.MjModel, mat: int, rgba: np.ndarray) -> np.ndarray:
+    """The colour MuJoCo draws: the element's own rgba unless it is the default and it has a
+    material, whose rgba then shows."""
+    return m.mat_rgba[mat] if mat >= 0 and np.array_equal(rgba, _DEFAULT_RGBA) else rgba
 
 
 def _visual_geom(m: mujoco.MjModel, g: int) -> bool:

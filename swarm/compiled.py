@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from numba import njit
 
-__all__ = ["compiled", "KERNELS"]
+__all__ = ["compiled", "compile_for", "KERNELS"]
 
 KERNELS: list = []  # every kernel made here, in the order their modules were imported
 
@@ -26,3 +26,13 @@ def compiled(*functions):
     out = tuple(njit(cache=True)(f) for f in functions)
     KERNELS.extend(out)
     return out[0] if len(out) == 1 else out
+
+
+def compile_for(kernel, *args) -> None:
+    """Compile (or load from numba's cache) ``kernel``'s specialisation for ``args`` without
+    running it, the one a call with ``args`` then uses: a process compiles while another works.
+    Nothing under ``NUMBA_DISABLE_JIT=1``."""
+    if hasattr(kernel, "compile"):
+        from numba import typeof
+
+        kernel.compile(tuple(typeof(a) for a in args))

@@ -175,16 +175,19 @@ def test_two_processes_writing_one_entry_at_once_leave_it_whole(cache_env, tmp_p
 def test_a_flight_compiles_each_kernel_once(tmp_path):
     """A paper flight (the fused planner) and a swarm70 flight (the sparse implicit planner) in one
     process specialise every kernel they use once: no second compile of the same code for
-    another layout, integer literal or dtype. (The planner steps in this process, not in a
-    second one: its kernels are counted here.)"""
+    another layout, integer literal or dtype: the tracker compiled ahead of its first call while
+    the planner's process starts (``compile_for``) is the one its calls use. (The last two flights
+    step the planner in this process: its kernels are counted here.)"""
     out = _python("""
         import json, swarm
         from dataclasses import replace
         from swarm import build
         from swarm.compiled import KERNELS
         from swarm.world.loop import simulate
-        for sc in (swarm.load_scenario("paper"), replace(swarm.load_scenario("swarm70"), duration=0.5)):
-            simulate(build.make_sim(sc, visual=False, gains=build.make_gains(sc)), planner_process=False)
+        paper, s70 = swarm.load_scenario("paper"), replace(swarm.load_scenario("swarm70"), duration=0.5)
+        # first with the planner in a process (the tracker compiled ahead by compile_for), then here
+        for sc, process in ((replace(paper, duration=1.0), True), (paper, False), (s70, False)):
+            simulate(build.make_sim(sc, visual=False, gains=build.make_gains(sc)), planner_process=process)
         print(json.dumps({f"{k.py_func.__module__}.{k.__name__}": len(k.signatures) for k in KERNELS}))
     """, dict(os.environ), tmp_path)
     counts = json.loads(out.splitlines()[-1])

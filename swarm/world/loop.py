@@ -191,6 +191,9 @@ class SwarmSim:
             self.feed = feed
             if process or (process is None and use_process(feed)):
                 self.feed = ProcessFeed(feed, self._planner_steps())
+                # while the planner's process compiles its kernels (a fresh install), this one
+                # compiles the tracker's, instead of waiting for the first interval to start
+                self._track.prepare(self._stack, self._ref_yaw)  # type: ignore[attr-defined]
             self.plan = self.feed.initial
 
     def close(self) -> None:

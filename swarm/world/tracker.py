@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..compiled import compiled
+from ..compiled import compile_for, compiled
 from .drone import DroneModel
 
 __all__ = ["TrackerGains", "Tracker", "Reference", "track_from_data"]
@@ -138,6 +138,11 @@ class Tracker:
 
         def run(ref: np.ndarray, yaw: np.ndarray) -> None:
             track_from_data(qpos, qvel, xmat, ctrl, ref, yaw, idx, prm, out, sat, write)
+
+        def prepare(ref: np.ndarray, yaw: np.ndarray) -> None:  # compile for these arguments, run nothing
+            compile_for(track_from_data, qpos, qvel, xmat, ctrl, ref, yaw, idx, prm, out, sat, write)
+
+        run.prepare = prepare  # type: ignore[attr-defined]
 
         return run
 

@@ -193,9 +193,12 @@ def test_a_flight_compiles_each_kernel_once(tmp_path):
     counts = json.loads(out.splitlines()[-1])
     used = {k: v for k, v in counts.items() if v}
     assert all(v == 1 for v in used.values()), used
-    for name in ("swarm.planning.laws.rhs_into", "swarm.planning.laws.implicit_step_into",
-                 "swarm.planning.fused._implicit_step", "swarm.world.tracker.track_from_data"):
+    for name in ("swarm.planning.laws.implicit_step_into", "swarm.planning.fused._implicit_step",
+                 "swarm.world.tracker.track_from_data"):
         assert used.get(name) == 1, name
+    # paper's fused probes run the right-hand side's Python code (3.6 s of compiling saved on a
+    # fresh install); swarm70's kernels compile it into themselves
+    assert "swarm.planning.laws.rhs_into" not in used
 
 
 def test_every_benchmark_the_cli_offers_is_one_it_runs():

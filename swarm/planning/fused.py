@@ -19,6 +19,8 @@ if TYPE_CHECKING:
 
 __all__ = ["FusedRK4"]
 
+PROBES_IN_PYTHON = 20_000  # probes x agents up to which the probes run in Python (paper: 1,470, 30 ms)
+
 
 class FusedRK4:
     """The RK4 step of the linear-plus-switching closed loop as dense products.
@@ -45,6 +47,10 @@ class FusedRK4:
         S = 3 * nf
         z_s, z_r, z_n, z_g = np.zeros(N), np.zeros((nl, 3)), np.zeros((pl.n, q)), np.zeros((nf, 3))
 
+        # a small system's probes run the kernel's Python code: 30 ms for paper's 210, where
+        # compiling it on a fresh install takes 3.6 s (the same operations, the same numbers)
+        compiled = (N + 3 * nl + pl.n * q + S) * pl.n > PROBES_IN_PYTHON
+
         def probe(kind, size, shape):
             d, uu, vv = [], [], []
             for j in range(size):
@@ -52,7 +58,7 @@ class FusedRK4:
                 e[j] = 1.0
                 args = [z_s, z_r, z_n, z_g]
                 args[kind] = e.reshape(shape)
-                ds, u, v = pl._rhs(*args)
+                ds, u, v = pl._rhs(args[0], args[1], args[2], args[3], compiled=compiled)
                 d.append(ds)
                 uu.append(u.ravel())
                 vv.append(v.ravel())

@@ -349,19 +349,21 @@ class Planner:
             return d, None
         return d[:, :m3], d[:, :m3] @ self.Ct - d[:, m3:]
 
-    def _rhs(self, s, rho, noise, sigma=None):
+    def _rhs(self, s, rho, noise, sigma=None, compiled: bool = True):
         """Closed-loop derivative of the flat state s (:func:`swarm.planning.laws.rhs_into`),
         without communication faults (the fused path's probes; the stage-wise steps integrate
         in the kernels).
 
         ``rho`` (nl, 3): the leaders' exogenous input; ``noise`` (n, q); ``sigma`` (nf, 3)
         replaces sgn(v) when given (the right-hand side is then linear in all its arguments).
-        Returns (ds, u (n, 3), v (nf, 3)).
+        ``compiled=False``: the kernel's Python code, the same operations (no compile on a fresh
+        install for a few probes). Returns (ds, u (n, 3), v (nf, 3)).
         """
         mode, sig = self._mode(sigma)
         c0, c1 = self._no_comm
         ds, u, v = np.empty(self.s.size), np.empty((self.n, 3)), np.empty((self.nf, 3))
-        laws.rhs_into(
+        kernel = laws.rhs_into if compiled else getattr(laws.rhs_into, "py_func", laws.rhs_into)
+        kernel(
             self._loop,
             np.ascontiguousarray(s, dtype=float),
             np.ascontiguousarray(rho, dtype=float),

@@ -6,7 +6,7 @@ copies it as built) and steps it through the same :class:`swarm.world.feed.PlanF
 each interval into a ring of slots in shared memory; the loop reads them in order. The numbers
 are the same as in one process: the same planner calls in the same order, the same products,
 with the loop's one BLAS thread (the fork inherits the limit). The planner is a quarter to a
-third of the loop: ``paper`` flies at 51x real time instead of 36x, 1,000 drones at 1.9x
+third of the loop: ``paper`` flies at 51x real time instead of 36x, 1,000 drones at 1.8x
 instead of 1.4x.
 
 :func:`use_process` says when: on Linux with a second core, from a process that runs one thread

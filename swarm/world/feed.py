@@ -73,6 +73,7 @@ class PlanFeed:
             [pl.t], [self._x], [pl.inputs()], [(pl.t, self._x, pl.inputs(), pl.switching_input())]
         )[0]
         self._chunk: list[Interval] = []
+        self.count = count
         self._left = count  # intervals the run still takes
 
     def _intervals(self, ts, xs, us, afters) -> list[Interval]:

@@ -190,7 +190,7 @@ class SwarmSim:
             feed = self._feed(ahead)
             self.feed = feed
             if process or (process is None and use_process(feed)):
-                self.feed = ProcessFeed(feed, self._planner_steps())
+                self.feed = ProcessFeed(feed)
                 # while the planner's process compiles its kernels (a fresh install), this one
                 # compiles the tracker's, instead of waiting for the first interval to start
                 self._track.prepare(self._stack, self._ref_yaw)  # type: ignore[attr-defined]

@@ -61,21 +61,22 @@ def use_process(feed: PlanFeed) -> bool:
 
 class ProcessFeed:
     """The intervals of ``feed`` (a :class:`PlanFeed` that has not stepped yet), computed in a
-    forked process; ``count`` intervals, then :meth:`close`. A planner that fails there raises
+    forked process; the ``feed.count`` of the run, then :meth:`close`. A planner that fails there raises
     its exception here, as the planner in this process would."""
 
-    def __init__(self, feed: PlanFeed, count: int):
+    def __init__(self, feed: PlanFeed):
         self.initial = feed.initial
         x, u, after = feed.initial.x, feed.initial.u, feed.initial.after
         self._shapes = [feed.initial.refs.shape, x.shape, u.shape, after[1].shape, after[2].shape, after[3].shape]
         sizes = [int(np.prod(s)) for s in self._shapes]
         self._offsets = np.cumsum([3, *sizes])  # slot: [status, t, after's t | refs | x | u | after's x, u, sigma]
         self._slot = int(self._offsets[-1])
-        self._buf = mmap.mmap(-1, 8 * self._slot * SLOTS + _MESSAGE)  # anonymous, shared with the fork
+        self._message_at = 8 * self._slot * SLOTS  # byte where a failed planner's exception goes
+        self._buf = mmap.mmap(-1, self._message_at + _MESSAGE)  # anonymous, shared with the fork
         self._ring = np.frombuffer(self._buf, dtype=float, count=self._slot * SLOTS).reshape(SLOTS, self._slot)
         ctx = mp.get_context("fork")
         self._free, self._full = ctx.Semaphore(SLOTS), ctx.Semaphore(0)
-        self._count, self._read = count, 0
+        self._count, self._read = feed.count, 0
         self._parent = os.getpid()
         self._proc = ctx.Process(target=self._produce, args=(feed,), daemon=True, name="swarm-planner")
         self._proc.start()
@@ -109,7 +110,7 @@ class ProcessFeed:
         except BaseException as exc:  # to the loop, which raises it as it is (a RuntimeWarning made an
             # error by the CLI stays one: its one line, exit 2)
             blob = _pickled(exc, traceback.format_exc())
-            at = 8 * self._slot * SLOTS
+            at = self._message_at
             self._buf[at : at + 8] = len(blob).to_bytes(8, "little")
             self._buf[at + 8 : at + 8 + len(blob)] = blob
             self._full.release()
@@ -130,7 +131,7 @@ class ProcessFeed:
                 )
         row = self._ring[self._read % SLOTS]
         if row[0] != 1.0:  # the planner failed before writing this interval: its exception
-            at = 8 * self._slot * SLOTS
+            at = self._message_at
             size = int.from_bytes(self._buf[at : at + 8], "little")
             exc, trace = pickle.loads(self._buf[at + 8 : at + 8 + size])
             exc.add_note(f"in the planner's process:\n{trace}")

@@ -38,8 +38,7 @@ def graph_segments(
     side = np.cross(u, forward)
     side_len = np.linalg.norm(side, axis=1)
     head_on = (head > 0) & (length >= rim + head) & (side_len >= 1e-6 * length)
-    safe = np.where(head_on, 1.0, 0.0)
-    u = u / np.where(head_on, length, 1.0)[:, None] * safe[:, None]
+    u = u / np.where(head_on, length, 1.0)[:, None]  # the headless rows are dropped below
     side = side / np.where(head_on, side_len, 1.0)[:, None]
     tip = pi - rim * u
     segs = np.stack(  # (E, 3, 2, 3): each edge's line, then its two wings

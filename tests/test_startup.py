@@ -186,18 +186,24 @@ def test_a_flight_compiles_each_kernel_once(tmp_path):
         from swarm.world.loop import simulate
         paper, s70 = swarm.load_scenario("paper"), replace(swarm.load_scenario("swarm70"), duration=0.5)
         # first with the planner in a process (the tracker compiled ahead by compile_for), then here
-        for sc, process in ((replace(paper, duration=1.0), True), (paper, False), (s70, False)):
+        def counts():
+            return {f"{k.py_func.__module__}.{k.__name__}": len(k.signatures) for k in KERNELS}
+        for sc, process in ((replace(paper, duration=1.0), True), (paper, False)):
             simulate(build.make_sim(sc, visual=False, gains=build.make_gains(sc)), planner_process=process)
-        print(json.dumps({f"{k.py_func.__module__}.{k.__name__}": len(k.signatures) for k in KERNELS}))
+        print(json.dumps(counts()))
+        simulate(build.make_sim(s70, visual=False, gains=build.make_gains(s70)), planner_process=False)
+        print(json.dumps(counts()))
     """, dict(os.environ), tmp_path)
-    counts = json.loads(out.splitlines()[-1])
+    after_paper, counts = (json.loads(line) for line in out.splitlines()[-2:])
     used = {k: v for k, v in counts.items() if v}
     assert all(v == 1 for v in used.values()), used
     for name in ("swarm.planning.laws.implicit_step_into", "swarm.planning.fused._implicit_step",
                  "swarm.world.tracker.track_from_data"):
         assert used.get(name) == 1, name
-    # paper's fused probes run the right-hand side's Python code (3.6 s of compiling saved on a
-    # fresh install); swarm70's kernels compile it into themselves
+    # paper's fused probes run the right-hand side's Python code and its helpers' (5.8 s of
+    # compiling saved on a fresh install): paper compiles none of the right-hand side's kernels;
+    # swarm70's kernels compile the helpers into themselves, never rhs_into
+    assert not [k for k, v in after_paper.items() if v and k.startswith("swarm.planning.laws.")], after_paper
     assert "swarm.planning.laws.rhs_into" not in used
 
 

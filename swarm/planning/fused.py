@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 __all__ = ["FusedRK4"]
 
-PROBES_IN_PYTHON = 20_000  # probes x agents up to which the probes run in Python (paper: 1,470, 30 ms)
+PROBES_IN_PYTHON = 6_000  # probes x agents up to which the probes run in Python (paper: 1,470, 90 ms; 6,000: ~0.4 s)
 
 
 class FusedRK4:
@@ -47,8 +47,9 @@ class FusedRK4:
         S = 3 * nf
         z_s, z_r, z_n, z_g = np.zeros(N), np.zeros((nl, 3)), np.zeros((pl.n, q)), np.zeros((nf, 3))
 
-        # a small system's probes run the kernel's Python code: 30 ms for paper's 210, where
-        # compiling it on a fresh install takes 3.6 s (the same operations, the same numbers)
+        # a small system's probes run the kernels' Python code (``in_python``): 90 ms for paper's
+        # 210, where compiling rhs_into and its helpers on a fresh install takes 5.8 s, and loading
+        # them from numba's cache 0.2 s (unit vectors: each entry one product, the same numbers)
         compiled = (N + 3 * nl + pl.n * q + S) * pl.n > PROBES_IN_PYTHON
 
         def probe(kind, size, shape):

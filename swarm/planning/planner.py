@@ -54,6 +54,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
+from ..compiled import in_python
 from ..errors import PlannerError
 from ..threads import single_blas_thread
 from . import laws
@@ -356,13 +357,14 @@ class Planner:
 
         ``rho`` (nl, 3): the leaders' exogenous input; ``noise`` (n, q); ``sigma`` (nf, 3)
         replaces sgn(v) when given (the right-hand side is then linear in all its arguments).
-        ``compiled=False``: the kernel's Python code, the same operations (no compile on a fresh
-        install for a few probes). Returns (ds, u (n, 3), v (nf, 3)).
+        ``compiled=False``: the kernel's and its helpers' Python code (:func:`swarm.compiled.in_python`),
+        the same operations: nothing compiles on a fresh install for a few probes. Returns (ds,
+        u (n, 3), v (nf, 3)).
         """
         mode, sig = self._mode(sigma)
         c0, c1 = self._no_comm
         ds, u, v = np.empty(self.s.size), np.empty((self.n, 3)), np.empty((self.nf, 3))
-        kernel = laws.rhs_into if compiled else getattr(laws.rhs_into, "py_func", laws.rhs_into)
+        kernel = laws.rhs_into if compiled else in_python(laws.rhs_into)
         kernel(
             self._loop,
             np.ascontiguousarray(s, dtype=float),

@@ -44,6 +44,29 @@ def test_the_planner_in_a_process_flies_the_same_flight_to_the_bit(paper):
     assert not mp.active_children()  # the planner's process ended with the run
 
 
+@pytest.mark.parametrize("process", [False, True])
+def test_the_log_keeps_no_view_of_the_planners_chunks(paper, process):
+    """The intervals are views of a chunk of planner steps (64 of them: 35 MB at 1,000 drones); a
+    log row that kept one would keep its whole chunk alive (swarm1000 peaked at 4.6 GB, not 1.1)."""
+    from swarm.world.flightlog import FlightLog
+
+    sim = _sim(replace(paper, duration=1.0))
+    sim.plan_ahead(process=process)
+    try:
+        log = FlightLog(sim, paper.corridor.walls)
+        for _ in range(3):
+            for _ in range(10):
+                sim.step()
+            log.record()
+        chunk = (sim.plan.refs, sim.plan.x, sim.plan.u, *sim.plan.after[1:])
+        for key, rows in log.rows.items():
+            for row in rows:
+                if isinstance(row, np.ndarray):
+                    assert not any(np.shares_memory(row, c) for c in chunk), key
+    finally:
+        sim.close()
+
+
 def test_a_planner_that_fails_in_its_process_raises_its_exception_in_the_loop(paper):
     sim = _sim(replace(paper, duration=2.0))
     step, calls = sim.planner.step, []

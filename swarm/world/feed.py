@@ -25,7 +25,7 @@ import numpy as np
 
 from ..planning.planner import Planner
 
-__all__ = ["Interval", "Feed", "PlanFeed"]
+__all__ = ["Interval", "Chunk", "Feed", "PlanFeed"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,35 @@ class Feed(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class Chunk:
+    """k consecutive planner steps' intervals, stacked: ``t`` (k,), ``refs`` (k, J, 4, n, 3),
+    ``x`` (k, n, m, 3), ``u`` (k, n, 3), and what the accessors returned after each step:
+    ``after_t`` (k,), ``after_x`` (k, n, m, 3), ``after_u`` (k, n, 3), ``after_sigma`` (k, nf, 3)."""
+
+    t: np.ndarray
+    refs: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    after_t: np.ndarray
+    after_x: np.ndarray
+    after_u: np.ndarray
+    after_sigma: np.ndarray
+
+    def intervals(self) -> list[Interval]:
+        """The k intervals (views of these arrays), in order."""
+        return [
+            Interval(
+                t=float(self.t[i]),
+                refs=self.refs[i],
+                x=self.x[i],
+                u=self.u[i],
+                after=(float(self.after_t[i]), self.after_x[i], self.after_u[i], self.after_sigma[i]),
+            )
+            for i in range(len(self.t))
+        ]
+
+
 class PlanFeed:
     """Intervals of ``planner`` in order, ``ahead`` at a time (module docstring); ``count``: how
     many the run takes (none is computed beyond it unless asked for).
@@ -69,41 +98,45 @@ class PlanFeed:
         self.ahead = max(1, ahead)
         self._x = planner.states()
         pl = planner
-        self.initial = self._intervals(
-            [pl.t], [self._x], [pl.inputs()], [(pl.t, self._x, pl.inputs(), pl.switching_input())]
-        )[0]
+        x, u = self._x[None], pl.inputs()[None]
+        self.initial = self._stack(
+            np.array([pl.t]), x, u, np.array([pl.t]), x, u, pl.switching_input()[None]
+        ).intervals()[0]
         self._chunk: list[Interval] = []
         self.count = count
         self._left = count  # intervals the run still takes
 
-    def _intervals(self, ts, xs, us, afters) -> list[Interval]:
-        """Intervals from the planner's states (n, m, 3) and inputs (n, 3): their references in one product."""
-        k, (n, m, _) = len(ts), xs[0].shape
+    def _stack(self, t, x, u, after_t, after_x, after_u, after_sigma) -> Chunk:
+        """The chunk of these states (k, n, m, 3) and inputs (k, n, 3): their references in one product."""
+        k, n, m, _ = x.shape
         chain = np.empty((k, m + 1, n, 3))  # rows p, p', ..., p^(m-1), u of every agent
-        chain[:, :m] = np.asarray(xs).transpose(0, 2, 1, 3)
-        chain[:, m] = us
+        chain[:, :m] = x.transpose(0, 2, 1, 3)
+        chain[:, m] = u
         refs = (self.taylor @ chain.reshape(k, m + 1, 3 * n)).reshape(k, self.J, 4, n, 3)
         refs[:, :, 0, :, 2] += self.altitude
-        return [Interval(t=t, refs=r, x=x, u=u, after=a) for t, r, x, u, a in zip(ts, refs, xs, us, afters)]
+        return Chunk(t, refs, x, u, after_t, after_x, after_u, after_sigma)
 
-    def _steps(self, k: int) -> list[Interval]:
-        """The planner's next ``k`` steps."""
+    def chunk(self) -> Chunk:
+        """The planner's next steps: ``ahead`` of them, fewer at the run's end (``count``), one
+        at a time where ``count`` is 0."""
+        k = min(self.ahead, self._left) if self._left > 0 else 1
         pl = self.planner
-        ts, xs, us, afters = [], [], [], []
+        ts, xs, us, afters_t, afters_x, sigmas = [], [], [], [], [], []
         for _ in range(k):
             ts.append(pl.t)
             xs.append(self._x)
             pl.step()
-            u = pl.inputs()
             self._x = pl.states()
-            us.append(u)
-            afters.append((pl.t, self._x, u, pl.switching_input()))
-        return self._intervals(ts, xs, us, afters)
+            us.append(pl.inputs())
+            afters_t.append(pl.t)
+            afters_x.append(self._x)
+            sigmas.append(pl.switching_input())
+        self._left -= k
+        u = np.array(us)
+        return self._stack(np.array(ts), np.array(xs), u, np.array(afters_t), np.array(afters_x), u, np.array(sigmas))
 
     def next(self) -> Interval:
         """The next planner step's interval."""
         if not self._chunk:
-            got = self._steps(min(self.ahead, self._left) if self._left > 0 else 1)
-            self._left -= len(got)
-            self._chunk = got[::-1]
+            self._chunk = self.chunk().intervals()[::-1]
         return self._chunk.pop()

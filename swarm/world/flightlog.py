@@ -73,7 +73,7 @@ class FlightLog:
         r["plan_t"].append(t_after)
         r["plan_x"].append(x_after.copy())
         r["plan_u"].append(u_after.copy())
-        r["switching"].append(w_after)  # c2 sigma (nf, 3)
+        r["switching"].append(w_after.copy())  # c2 sigma (nf, 3); a copy: a view would keep its chunk
         r["ctrl"].append(sim.ctrl.copy())
         dist = sim.disturbance
         if dist.wind is not None:

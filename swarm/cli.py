@@ -31,7 +31,7 @@ from .commands import (
 from .commands import default_run_dir as default_run_dir  # re-exported: tests import it from here
 from .commands import one_line as _one_line
 from .errors import SwarmError
-from .media.gl import GLError
+from .media.gl import GLError, without_gl
 
 __all__ = ["main", "entry"]
 
@@ -64,7 +64,11 @@ def main(argv: list[str] | None = None) -> int:
 def entry() -> None:
     """The ``swarm`` console script: :func:`main`, then leave without the interpreter's teardown
     (0.27 s of a warm 1.9 s ``swarm run``: LLVM's, MuJoCo's and numpy's objects freed one by one).
-    Every file a command writes is closed when it returns; stdout and stderr are flushed here."""
+    Every file a command writes is closed when it returns; stdout and stderr are flushed here.
+    ``swarm run`` and ``swarm track`` draw nothing (a run's live view is the browser's): their
+    process loads no GL back-end (:func:`swarm.media.gl.without_gl`)."""
+    if sys.argv[1:2] in (["run"], ["track"]):
+        without_gl()
     try:
         rc = main()
     except SystemExit as exc:  # argparse's --help, --version and usage errors (it printed them)

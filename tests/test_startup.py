@@ -44,6 +44,26 @@ def _entries(env: dict) -> list[Path]:
     return sorted((Path(env[cache.CACHE_ENV]) / "gains").glob("*.npz"))
 
 
+def test_the_console_scripts_run_loads_no_gl_back_end_and_render_still_draws(tmp_path):
+    """`swarm run` draws nothing, so its process never imports GLFW (0.07 s of every run); a
+    user's own MUJOCO_GL is kept; `swarm render` still chooses and loads its back-end."""
+    code = "import sys; sys.argv = ['swarm', *sys.argv[1:]]; from swarm.cli import entry; entry()"
+    args = ["run", "--quiet", "--out", "fly", "--set", "duration=0.5"]
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+
+    def imported(args, env):
+        r = subprocess.run([sys.executable, "-X", "importtime", "-c", code, *args], env=env, cwd=tmp_path,
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode in (0, 1), r.stderr[-2000:]
+        return {line.split("|")[-1].strip() for line in r.stderr.splitlines() if line.startswith("import time:")}
+
+    assert "mujoco" in imported(args, env) and "glfw" not in imported(args, env)
+    assert "glfw" in imported(args, {**env, "MUJOCO_GL": "glfw"})  # the user's choice stands
+    render = ["render", "--duration", "0.2", "--quality", "fast", "--width", "160", "--height", "120", "-o", "c.mp4"]
+    imported(render, env)
+    assert (tmp_path / "c.mp4").stat().st_size > 0
+
+
 def test_import_swarm_and_a_run_load_no_heavy_library(cache_env, tmp_path):
     """`import swarm` loads nothing heavy; `swarm run` (physics and planner-only) with its gains in the
     cache loads neither cvxpy, Dask, matplotlib nor imageio; a cache miss is the only thing that

@@ -10,7 +10,7 @@ import os
 import subprocess
 import sys
 
-__all__ = ["GLError", "select_gl"]
+__all__ = ["GLError", "select_gl", "without_gl"]
 
 
 class GLError(RuntimeError):
@@ -27,6 +27,14 @@ def _probe(backend: str) -> bool:
         return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=60).returncode == 0
     except (OSError, subprocess.TimeoutExpired):
         return False
+
+
+def without_gl() -> None:
+    """This process renders nothing: MuJoCo loads no GL back-end (``MUJOCO_GL=disable``; GLFW's
+    import is 0.07 s of every ``swarm run``), unless the user's ``MUJOCO_GL`` says otherwise or
+    MuJoCo is loaded already."""
+    if "mujoco" not in sys.modules:
+        os.environ.setdefault("MUJOCO_GL", "disable")
 
 
 def select_gl(choice: str = "auto") -> str:

@@ -116,7 +116,7 @@ def test_planning_sources_never_name_mujoco():
         assert "mujoco" not in _imports(p) and "import mujoco" not in p.read_text(), p
 
 
-_LEAVES = {"swarm.errors", "swarm.threads", "swarm.progress", "swarm.io", "swarm.compiled", "swarm.seeds"}
+_LEAVES = {"swarm.errors", "swarm.threads", "swarm.progress", "swarm.io", "swarm.compiled", "swarm.seeds", "swarm.nearby"}
 
 
 @pytest.mark.parametrize("layer, below", [("planning", ()), ("world", ("planning",)),
@@ -124,7 +124,7 @@ _LEAVES = {"swarm.errors", "swarm.threads", "swarm.progress", "swarm.io", "swarm
 def test_a_layer_imports_only_itself_the_layers_below_and_the_leaf_utilities(layer, below):
     """Data flows down: the planning layer imports no other layer; the world imports planning but
     never the glue above it (build, api, scenario, cli); the media layer reads the world and the
-    run folders' scenario files. Each may use the leaf utilities (errors, atomic files, the BLAS thread limit, the compile helper)."""
+    run folders' scenario files. Each may use the leaf utilities (errors, atomic files, the BLAS thread limit, the compile helper, close pairs)."""
     allowed = {f"swarm.{x}" for x in (layer, *below)}
     graph = _graph()
     for mod, deps in graph.items():

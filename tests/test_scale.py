@@ -10,9 +10,9 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy.spatial.distance import pdist
 
 import swarm
+from swarm.nearby import ALL_PAIRS, close_pairs, nearest_distance
 from swarm.planning.targets import desired_positions
 from swarm.scenario import ASSETS
-from swarm.world.flightlog import nearest_distance
 from swarm.world.passages import clearance_in_opening
 from swarm.world.scene import REPLICATE_ABOVE, build_scene
 
@@ -109,7 +109,7 @@ def test_the_1000_drone_scene_builds_within_ten_seconds(sc):
 
 
 @pytest.mark.parametrize("n", [2, 7, 33, 300])
-def test_the_nearest_drone_distance_from_the_kd_tree_is_the_least_pair_distance(n):
+def test_the_nearest_drone_distance_pair_by_pair_or_from_the_kd_tree_is_the_least_pair_distance(n):
     pos = np.random.default_rng(n).uniform(-5, 5, (n, 3))
     least = pdist(pos).min()
     assert nearest_distance(pos) == pytest.approx(least, rel=1e-12)
@@ -218,3 +218,15 @@ def test_a_replicated_drone_with_mesh_files_in_its_own_folder_builds(tmp_path, v
         drawn = (m.geom_group < 3) & (scene.geom_drone == 0)
         colours = {tuple(np.round(m.geom_rgba[g], 3)) for g in np.flatnonzero(drawn)}
         assert (0.0, 1.0, 0.0, 1.0) in colours
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, ALL_PAIRS, ALL_PAIRS + 1, 300])
+def test_the_close_pairs_pair_by_pair_and_from_the_kd_tree_are_the_pairs_within_the_distance(n):
+    """Both ways give every pair (i < j) within r and no other, sorted: the first pair a check
+    reports is the same either way."""
+    pos = np.random.default_rng(n).uniform(-2, 2, (n, 3))
+    r = 1.0
+    want = [(i, j) for i in range(n) for j in range(i + 1, n) if np.linalg.norm(pos[i] - pos[j]) <= r]
+    got = close_pairs(pos, r)
+    assert got.dtype == np.int64 and got.shape == (len(want), 2)
+    assert [tuple(p) for p in got] == want

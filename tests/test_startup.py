@@ -44,9 +44,10 @@ def _entries(env: dict) -> list[Path]:
     return sorted((Path(env[cache.CACHE_ENV]) / "gains").glob("*.npz"))
 
 
-def test_the_console_scripts_run_loads_no_gl_back_end_and_render_still_draws(tmp_path):
+def test_the_console_scripts_run_loads_no_gl_back_end_nor_kd_tree_and_render_still_draws(tmp_path):
     """`swarm run` draws nothing, so its process never imports GLFW (0.07 s of every run); a
-    user's own MUJOCO_GL is kept; `swarm render` still chooses and loads its back-end."""
+    user's own MUJOCO_GL is kept; `swarm render` still chooses and loads its back-end. A small
+    swarm's pairs are measured with numpy: ``scipy.spatial`` (0.06-0.14 s) is not imported."""
     code = "import sys; sys.argv = ['swarm', *sys.argv[1:]]; from swarm.cli import entry; entry()"
     args = ["run", "--quiet", "--out", "fly", "--set", "duration=0.5"]
     env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
@@ -57,7 +58,8 @@ def test_the_console_scripts_run_loads_no_gl_back_end_and_render_still_draws(tmp
         assert r.returncode in (0, 1), r.stderr[-2000:]
         return {line.split("|")[-1].strip() for line in r.stderr.splitlines() if line.startswith("import time:")}
 
-    assert "mujoco" in imported(args, env) and "glfw" not in imported(args, env)
+    paper = imported(args, env)
+    assert "mujoco" in paper and not {"glfw", "scipy.spatial"} & paper
     assert "glfw" in imported(args, {**env, "MUJOCO_GL": "glfw"})  # the user's choice stands
     render = ["render", "--duration", "0.2", "--quality", "fast", "--width", "160", "--height", "120", "-o", "c.mp4"]
     imported(render, env)

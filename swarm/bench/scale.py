@@ -34,7 +34,7 @@ def physics_step(n: int) -> tuple[float, str]:
     """(s per physics step, thrust mode) for n hovering drones: state, trackers, thrusts, mj_step."""
     import mujoco
 
-    from ..world.flightlog import nearest_distance
+    from ..nearby import nearest_distance
     from .physics import hover_rig
 
     side = int(np.ceil(np.cbrt(n)))

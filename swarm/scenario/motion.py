@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..nearby import close_pairs
 from ..planning.formation import FollowerMatrix
 from ..planning.maneuver import Keyframe, ManeuverError, Schedule, rotation_from_axis_angle, rotation_from_rpy
 from ..planning.targets import desired_positions
@@ -216,12 +217,10 @@ def no_collocated_agents(root: Reader, fm: FollowerMatrix, schedule: Schedule, t
     pos = desired_positions(fm, schedule, ts_arr, 0)[0]  # (T, n, 3)
     extent = float(np.ptp(fm.nominal, axis=0).max()) or 1.0
     tol = 1e-3 * extent
-    from scipy.spatial import cKDTree  # here: scipy.spatial costs 0.14 s of every scenario's import
-
     for t, p in zip(ts_arr, pos):
         if not np.all(np.isfinite(p)):
             raise root.err("maneuver", f"the agents' targets are not finite at t = {t:.3f} s")
-        pairs = cKDTree(p).query_pairs(tol, output_type="ndarray")
+        pairs = close_pairs(p, tol)
         if len(pairs):
             i, j = (int(v) for v in pairs[0])
             where = f"maneuver.keyframe[{int(np.argmin(np.abs(np.asarray(keys) - t)))}]"  # the nearest one

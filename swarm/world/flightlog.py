@@ -11,14 +11,14 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from ..nearby import nearest_distance
 from .passages import clearance_in_opening
 
 if TYPE_CHECKING:
     from .loop import SwarmSim
 
-__all__ = ["FlightLog", "nearest_distance"]
+__all__ = ["FlightLog"]
 
 
 class FlightLog:
@@ -54,7 +54,7 @@ class FlightLog:
             self.cnt += n
             self.err_max = max(self.err_max, float(e.max()))
             np.maximum(self.err_drone, e, out=self.err_drone)
-        if n > 1:  # each drone's nearest other drone from a KD-tree: O(N log N), never all pairs
+        if n > 1:  # a swarm's drones pair by pair, a large one's from a KD-tree (swarm.nearby)
             self.min_inter = nearest_distance(pos, self.min_inter)
         if len(self.walls):
             near = np.abs(x[None, :] - self._wall_x) < self._reach  # (W, N): drones within a wall's reach
@@ -90,18 +90,3 @@ class FlightLog:
                 out[k] = np.array(rows[k])
                 rows[k] = []
         return out
-
-
-def nearest_distance(pos: np.ndarray, below: float = np.inf) -> float:
-    """min(below, the least distance (m) between two of the points ``pos`` (N, 3)), N >= 2, from a
-    KD-tree, never all pairs: each point's nearest other point (``query``, k = 2), or, given a
-    finite ``below`` (the running minimum), only the pairs closer than it (``query_pairs``:
-    usually none: half the full query's cost at 1,000 drones, and below pdist's at 7)."""
-    tree = cKDTree(pos, balanced_tree=False, compact_nodes=False)  # cheaper to build, as quick to query
-    if not np.isfinite(below):
-        d, _ = tree.query(pos, k=2)
-        return float(d[:, 1].min())
-    pairs = tree.query_pairs(below, output_type="ndarray")
-    if not len(pairs):
-        return float(below)
-    return float(min(below, np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1).min()))

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import ScenarioError
+from ..nearby import close_pairs
 from ..planning.targets import desired_positions
 from .drone import DroneModel
 from .tracker import TrackerGains
@@ -64,10 +65,8 @@ def _targets(sc: Scenario):
 def _room_at_the_start(sc: Scenario, drone: DroneModel, start: np.ndarray) -> None:
     """No two drones start closer than two of the drone's bounding spheres: they would start inside
     each other. (Later in the maneuver, drones that meet are a flight's contacts, not bad input.)"""
-    from scipy.spatial import cKDTree
-
     reach = 2 * max(drone.bounding_radius, drone.radius)
-    pairs = cKDTree(start).query_pairs(reach, output_type="ndarray") if len(start) > 1 else np.zeros((0, 2), int)
+    pairs = close_pairs(start, reach)
     if len(pairs):
         i, j = (int(v) for v in pairs[0])
         gap = float(np.linalg.norm(start[i] - start[j]))

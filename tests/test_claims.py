@@ -99,9 +99,9 @@ def test_claim_swarm70_full_size_cannot_pass_its_window():
     sc = swarm.load_scenario("swarm70")
     scales = [k.scale for k in sc.schedule.keyframes]
     assert min(scales) == 0.5
-    full = swarm.load_scenario("swarm70", overrides={f"maneuver.keyframe[{i}].scale": 1.0
-                                                     for i in range(len(scales)) if "scale" in sc.source["maneuver"]["keyframe"][i]})
-    res = swarm.fly(full)
+    full = {f"maneuver.keyframe[{i}].scale": 1.0 for i in range(len(scales)) if "scale" in sc.source["maneuver"]["keyframe"][i]}
+    # the lattice reaches its window between t = 6.5 and 12.5 s: the flight ends after it
+    res = swarm.fly(swarm.load_scenario("swarm70", overrides={**full, "duration": 13.0 - sc.t_start}))
     assert not res.success and not res.passages[0].passed and res.wall_contacts
 
 

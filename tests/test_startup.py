@@ -168,11 +168,13 @@ def test_two_processes_writing_one_entry_at_once_leave_it_whole(cache_env, tmp_p
     """Two processes that solve and store the same gains at the same moment (sweep workers) leave one
     whole entry, equal to solving; neither fails."""
     code = """
-        import sys, time
+        import os, time
+        from pathlib import Path
         from swarm import build, cache, scenario
         sc = scenario.load("paper")
-        while time.time() < float(sys.argv[1]):  # start together
-            pass
+        Path(f"ready-{os.getpid()}").touch()
+        while len(list(Path().glob("ready-*"))) < 2:  # start together, once both have imported
+            time.sleep(0.001)
         g = build.make_gains(sc)
         for _ in range(30):  # and keep overwriting the entry while the other reads it
             key = next((cache.cache_dir() / "gains").glob("[!.]*.npz")).stem  # not a writer's temporary file
@@ -182,9 +184,7 @@ def test_two_processes_writing_one_entry_at_once_leave_it_whole(cache_env, tmp_p
                                "details": g.details})
         print(g.L.tobytes().hex())
     """
-    import time
-    start = str(time.time() + 8.0)
-    procs = [subprocess.Popen([sys.executable, "-c", textwrap.dedent(code), start], env=cache_env, cwd=tmp_path,
+    procs = [subprocess.Popen([sys.executable, "-c", textwrap.dedent(code)], env=cache_env, cwd=tmp_path,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
     outs = [p.communicate(timeout=600) for p in procs]
     assert all(p.returncode == 0 for p in procs), [e[-2000:] for _, e in outs]

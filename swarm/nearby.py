@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["ALL_PAIRS", "close_pairs", "nearest_distance"]
+__all__ = ["ALL_PAIRS", "close_pairs", "nearest_distance", "nearest_distances"]
 
 ALL_PAIRS = 64  # points up to which every pair is measured
 
@@ -61,3 +61,20 @@ def nearest_distance(points: np.ndarray, below: float = np.inf) -> float:
     if not len(pairs):
         return float(below)
     return float(min(below, np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1).min()))
+
+
+def nearest_distances(frames: np.ndarray) -> float:
+    """The least distance (m) between two points of one frame, over the frames (T, N, 3), N >= 2:
+    a few points' pairs in all frames at once, many points' frame by frame (``nearest_distance``
+    with the running minimum). Each pair's distance is computed as ``nearest_distance`` computes it."""
+    least = np.inf
+    if frames.shape[1] <= ALL_PAIRS:
+        i, j = _pairs(frames.shape[1])
+        block = max(1, 100_000 // len(i))  # frames at a time: a few MB, whatever the run's length
+        for k in range(0, len(frames), block):
+            f = frames[k : k + block]
+            least = min(least, float(np.linalg.norm(f[:, i] - f[:, j], axis=2).min()))
+        return least
+    for points in frames:
+        least = nearest_distance(points, least)
+    return least

@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy.spatial.distance import pdist
 
 import swarm
-from swarm.nearby import ALL_PAIRS, close_pairs, nearest_distance
+from swarm.nearby import ALL_PAIRS, close_pairs, nearest_distance, nearest_distances
 from swarm.planning.targets import desired_positions
 from swarm.scenario import ASSETS
 from swarm.world.passages import clearance_in_opening
@@ -115,6 +115,10 @@ def test_the_nearest_drone_distance_pair_by_pair_or_from_the_kd_tree_is_the_leas
     assert nearest_distance(pos) == pytest.approx(least, rel=1e-12)
     for below in (0.5 * least, least, 2 * least):  # the running minimum: only closer pairs are searched
         assert nearest_distance(pos, below) == pytest.approx(min(below, least), rel=1e-12)
+    # a run's frames: the least of every frame's least, to the bit, as the frames one at a time
+    frames = np.random.default_rng(n + 1).uniform(-5, 5, (40, n, 3))
+    one_by_one = min(nearest_distance(f) for f in frames)
+    assert nearest_distances(frames) == one_by_one == min(pdist(f).min() for f in frames)
 
 
 def test_a_replicated_drone_is_drawn_as_one_mesh_per_colour_covering_its_visual_geoms():

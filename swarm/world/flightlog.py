@@ -1,4 +1,4 @@
-"""What the physics loop records every ``log_dt``: the arrays of ``log.npz`` and the running metrics.
+"""What the physics loop records every ``log_dt``: the arrays of ``log.npz``, and the metrics of its rows.
 
 Arrays (T = logged steps, N drones, n agents, m the order): ``t`` (T,), ``pos``/``vel``/``ref_pos``/
 ``ref_vel`` (T, N, 3), ``quat`` (T, N, 4) (w, x, y, z), ``plan_t`` (T,), ``plan_x`` (T, n, m, 3),
@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..nearby import nearest_distance
+from ..nearby import nearest_distances
 from .passages import clearance_in_opening
 
 if TYPE_CHECKING:
@@ -22,7 +22,8 @@ __all__ = ["FlightLog"]
 
 
 class FlightLog:
-    """What the loop records every ``log_dt``: the arrays of log.npz and the running metrics."""
+    """What the loop records every ``log_dt``: the arrays of log.npz, and from them, once at the
+    end (:meth:`arrays`), the tracking error, the least inter-drone distance and wall clearance."""
 
     KEYS = ("t", "pos", "vel", "quat", "ref_pos", "ref_vel", "plan_t", "plan_x", "plan_u", "switching", "ctrl")
 
@@ -43,25 +44,10 @@ class FlightLog:
         return (("wind",) if dist.wind is not None else ()) + (("ctrl_delivered",) if dist.motors else ())
 
     def record(self) -> None:
-        sim, sc, n = self.sim, self.sim.sc, self.sim.n
+        sim = self.sim
         qpos = sim.data.qpos
         pos = qpos[self._pos]
-        x = pos[:, 0]
         ref = sim._reference()  # at the logged time (sim.ref is one physics step old)
-        e = np.linalg.norm(pos - ref.pos, axis=1)
-        if sim.t >= sc.t_start:
-            self.err_sq += float((e**2).sum())
-            self.cnt += n
-            self.err_max = max(self.err_max, float(e.max()))
-            np.maximum(self.err_drone, e, out=self.err_drone)
-        if n > 1:  # a swarm's drones pair by pair, a large one's from a KD-tree (swarm.nearby)
-            self.min_inter = nearest_distance(pos, self.min_inter)
-        if len(self.walls):
-            near = np.abs(x[None, :] - self._wall_x) < self._reach  # (W, N): drones within a wall's reach
-            if near.any():
-                for wi, i in zip(*np.nonzero(near)):
-                    w = self.walls[wi]
-                    self.min_clear = min(self.min_clear, clearance_in_opening(w, pos[i, 1:], sim.drone.radius)[0])
         t_after, x_after, u_after, w_after = sim.plan.after  # the planner runs up to one planner step ahead
         r = self.rows
         r["t"].append(sim.t)
@@ -82,11 +68,35 @@ class FlightLog:
             self.extra["ctrl_delivered"].append(dist.motors.out.copy())
 
     def arrays(self) -> dict:
-        """The logged arrays, each stacked once; the rows are released as they go, so the log is
-        held twice only one key at a time."""
+        """The logged arrays, each stacked once (the rows are released as they go, so the log is
+        held twice only one key at a time), and the running metrics from them."""
         out = {}
         for rows in (self.rows, self.extra):
             for k in list(rows):
                 out[k] = np.array(rows[k])
                 rows[k] = []
+        self._metrics(out["t"], out["pos"], out["ref_pos"])
         return out
+
+    def _metrics(self, t: np.ndarray, pos: np.ndarray, ref: np.ndarray) -> None:
+        """The tracking error from t_start on, the least inter-drone distance and wall clearance
+        of the logged rows ``t`` (T,), ``pos`` and ``ref`` (T, N, 3): each row's numbers as a row
+        at a time would give them (the squared errors summed row by row, in order)."""
+        sim = self.sim
+        n = sim.n
+        on = pos[t >= sim.sc.t_start]
+        e = np.linalg.norm(on - ref[t >= sim.sc.t_start], axis=2)  # (T', N)
+        for row in (e**2).sum(axis=1):
+            self.err_sq += float(row)
+        self.cnt = n * len(e)
+        if len(e):
+            self.err_max = float(e.max())
+            np.maximum(self.err_drone, e.max(axis=0), out=self.err_drone)
+        if n > 1:  # a swarm's drones pair by pair, a large one's from a KD-tree (swarm.nearby)
+            self.min_inter = nearest_distances(pos)
+        if len(self.walls):
+            # (T, W, N): drones within a wall's reach
+            near = np.abs(pos[:, None, :, 0] - self._wall_x[None]) < self._reach[None]
+            for k, wi, i in zip(*np.nonzero(near)):
+                w = self.walls[wi]
+                self.min_clear = min(self.min_clear, clearance_in_opening(w, pos[k, i, 1:], sim.drone.radius)[0])

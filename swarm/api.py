@@ -180,6 +180,9 @@ def fly(
     MuJoCo's warnings during the flight (an unstable simulation) are one line of ``notes``.
     """
     _scenario_arg(scenario)
+    from .world.loop import compile_ahead  # the world loads MuJoCo: only when flying
+
+    compile_ahead()  # a fresh install: the loop's kernels compile while the run sets itself up
     drone_path = None if drone is None else rules.path_arg(drone, "drone")
     progress = rules.flag(progress, "progress")
     timeout = None if timeout is None else rules.TIMEOUT(timeout)

@@ -194,6 +194,37 @@ def test_two_processes_writing_one_entry_at_once_leave_it_whole(cache_env, tmp_p
 
 
 @pytest.mark.slow
+def test_a_fresh_installs_first_flight_compiles_the_loops_kernels_beside_its_set_up(tmp_path):
+    """On an empty numba cache, ``fly`` forks a process that compiles the tracker's kernel and the
+    crossing check while the checks, gains, planner and scene are built (a first `swarm run`:
+    5.6 s -> 4.8 s); the flying process then loads both from the cache, compiling neither, and
+    its flight is the one a process that compiled them itself flies. A warm cache forks nothing."""
+    from swarm.world.planproc import forkable
+
+    if not forkable():
+        pytest.skip("one core (or a worker): nothing is compiled ahead")
+    code = """
+        import json
+        from dataclasses import replace
+        import swarm
+        from swarm.world import warmup
+        from swarm.world.loop import _crossed
+        from swarm.world.tracker import track_from_data
+        res = swarm.fly(replace(swarm.load_scenario("paper"), duration=0.5))
+        stats = [[len(k.stats.cache_hits), len(k.stats.cache_misses)] for k in (track_from_data, _crossed)]
+        from swarm.world.loop import compile_ahead
+        compile_ahead()
+        print(json.dumps([stats, bool(warmup._running), res.metrics.max_tracking_error_m]))
+    """
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), cache.CACHE_ENV: str(tmp_path / "gains")}
+    stats, forked_again, error = json.loads(_python(code, env, tmp_path).splitlines()[-1])
+    assert stats == [[1, 0], [1, 0]], stats  # one cache hit each, no miss (no compile here)
+    assert not forked_again
+    flown_here = swarm.fly(swarm.load_scenario("paper", overrides={"duration": 0.5}))
+    assert error == flown_here.metrics.max_tracking_error_m
+
+
+@pytest.mark.slow
 def test_a_flight_compiles_each_kernel_once(tmp_path):
     """A paper flight (the fused planner) and a swarm70 flight (the sparse implicit planner) in one
     process specialise every kernel they use once: no second compile of the same code for

@@ -55,7 +55,7 @@ from ..planning.planner import Planner
 from ..planning.targets import desired_positions
 from ..progress import progress_bar
 from ..threads import single_blas_thread
-from . import mjwarnings
+from . import mjwarnings, warmup
 from .disturbance import Disturbances
 from .drone import DroneModel
 from .feed import Feed, Interval, PlanFeed
@@ -67,12 +67,12 @@ from .records import FlightMetrics
 from .references import DERIVATIVE_BANDWIDTH, InputDerivatives, taylor_matrices
 from .scene import Scene
 from .state import DroneState
-from .tracker import Reference, Tracker
+from .tracker import Reference, Tracker, track_from_data
 
 if TYPE_CHECKING:
     from ..scenario import Scenario
 
-__all__ = ["SwarmSim", "simulate", "Flight", "Observer", "PLAN_AHEAD"]
+__all__ = ["SwarmSim", "simulate", "compile_ahead", "Flight", "Observer", "PLAN_AHEAD"]
 
 mjwarnings.install()  # before any model steps: MuJoCo's warnings never reach the terminal or a file
 
@@ -192,7 +192,9 @@ class SwarmSim:
             if process or (process is None and use_process(feed)):
                 self.feed = ProcessFeed(feed)
                 # while the planner's process compiles its kernels (a fresh install), this one
-                # compiles the tracker's, instead of waiting for the first interval to start
+                # compiles the tracker's (or loads what warmup compiled), instead of waiting for
+                # the first interval to start
+                warmup.wait()
                 self._track.prepare(self._stack, self._ref_yaw)  # type: ignore[attr-defined]
             self.plan = self.feed.initial
 
@@ -307,6 +309,20 @@ def _crossed(qpos, qpx, prev_x, wall_x, hit, saturated, sat_steps) -> bool:
     return any_hit
 
 
+def compile_ahead() -> None:
+    """On a fresh install, compile the tracker's kernel and the crossing check in a second
+    process while the run sets itself up (:mod:`swarm.world.warmup`); nothing where numba's
+    cache holds them. :func:`simulate` waits for it before the first step."""
+    f, i8, no = np.zeros, np.int64, np.zeros(1, dtype=np.bool_)
+    qpos, track_args = f(7), (f(6), f((1, 9)), f(4), f((4, 1, 3)), f(1), f((1, 14), i8), f(44), f((1, 4)), no, True)
+    warmup.start(  # the types of the loop's calls: qpos, qvel, xmat, ctrl, ref (4, N, 3), yaw, idx, prm, ...
+        [
+            (track_from_data, (qpos, *track_args)),
+            (_crossed, (qpos, f(1, i8), f(1), f(1), f((1, 1), np.bool_), no, f(1, i8))),
+        ]
+    )
+
+
 def simulate(
     sim: SwarmSim,
     log_dt: float | None = None,
@@ -329,6 +345,7 @@ def simulate(
     with single_blas_thread():  # before a planner process forks: it keeps the one thread
         try:
             sim.plan_ahead(process=planner_process)
+            warmup.wait()  # the kernels compiled beside the set-up, if any: in numba's cache now
             return _simulate(sim, log_dt, progress, timeout, observer)
         finally:
             sim.close()

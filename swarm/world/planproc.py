@@ -33,7 +33,7 @@ import numpy as np
 
 from .feed import Chunk, Interval, PlanFeed
 
-__all__ = ["ProcessFeed", "use_process"]
+__all__ = ["ProcessFeed", "use_process", "forkable", "die_with_parent"]
 
 SLOTS = 2  # chunks of planner steps the planner may run ahead of the physics (1,000 agents: 35 MB each)
 _WAIT = 1.0  # s between checks that the planner's process is still alive
@@ -48,17 +48,22 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def use_process(feed: PlanFeed) -> bool:
-    """Whether the planner behind ``feed`` should step in a second process (module docstring)."""
+def forkable() -> bool:
+    """Whether this process may fork a helper onto a second core: Linux with a second core, one
+    thread, and not itself a worker (module docstring)."""
     me = mp.current_process()
     return (
-        feed.planner.comm is None
-        and threading.active_count() == 1  # no other thread that could hold a lock at the fork
+        threading.active_count() == 1  # no other thread that could hold a lock at the fork
         and sys.platform.startswith("linux")  # macOS forks, but its Accelerate BLAS may crash in the child
         and _cores() >= 2
         and not me.daemon
         and mp.parent_process() is None
     )
+
+
+def use_process(feed: PlanFeed) -> bool:
+    """Whether the planner behind ``feed`` should step in a second process (module docstring)."""
+    return feed.planner.comm is None and forkable()
 
 
 class ProcessFeed:
@@ -97,7 +102,7 @@ class ProcessFeed:
         loop's process, however that ends (killed too: the kernel's parent-death signal, and the
         parent's pid checked while it waits for a slot)."""
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's: it closes this process
-        _die_with_parent()
+        die_with_parent()
         if os.getppid() != self._parent:  # the parent died before the signal was asked for
             os._exit(1)
         done, j = 0, 0
@@ -170,7 +175,7 @@ def _stop(proc) -> None:
     proc.join()
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """Ask Linux to send this process SIGKILL when its parent dies (prctl PR_SET_PDEATHSIG)."""
     try:
         import ctypes

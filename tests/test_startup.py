@@ -199,10 +199,10 @@ def test_a_fresh_installs_first_flight_compiles_the_loops_kernels_beside_its_set
     crossing check while the checks, gains, planner and scene are built (a first `swarm run`:
     5.6 s -> 4.8 s); the flying process then loads both from the cache, compiling neither, and
     its flight is the one a process that compiled them itself flies. A warm cache forks nothing."""
-    from swarm.world.planproc import forkable
+    from swarm.world.planproc import _cores
 
-    if not forkable():
-        pytest.skip("one core (or a worker): nothing is compiled ahead")
+    if not sys.platform.startswith("linux") or _cores() < 2:  # the subprocess below runs one thread
+        pytest.skip("not Linux, or one core: nothing is compiled ahead")
     code = """
         import json
         from dataclasses import replace
@@ -216,7 +216,7 @@ def test_a_fresh_installs_first_flight_compiles_the_loops_kernels_beside_its_set
         compile_ahead()
         print(json.dumps([stats, bool(warmup._running), res.metrics.max_tracking_error_m]))
     """
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), cache.CACHE_ENV: str(tmp_path / "gains")}
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}  # the user's gains: no cvxpy
     stats, forked_again, error = json.loads(_python(code, env, tmp_path).splitlines()[-1])
     assert stats == [[1, 0], [1, 0]], stats  # one cache hit each, no miss (no compile here)
     assert not forked_again

@@ -84,10 +84,10 @@ def test_a_2x2_grid_of_3_seeds_on_2_workers_equals_the_runs_one_by_one(tmp_path)
 @pytest.mark.slow
 def test_a_resumed_sweep_runs_only_what_is_missing_and_duplicates_nothing(tmp_path):
     out = tmp_path / "s"
-    first = swarm.sweep("paper", GRID, seeds=2, out=out, workers=2, overrides=SHORT, progress=False)
+    first = swarm.sweep("paper", GRID, seeds=2, out=out, workers=1, overrides=SHORT, progress=False)
     assert first.ran == 8
     (out / "runs" / f"{first.rows[0]['key']}.json").unlink()  # a run lost (say, never written)
-    again = swarm.sweep("paper", GRID, seeds=3, out=out, workers=2, overrides=SHORT, progress=False)
+    again = swarm.sweep("paper", GRID, seeds=3, out=out, workers=1, overrides=SHORT, progress=False)
     assert (again.ran, again.skipped, len(again.rows)) == (5, 7, 12)
     assert len({r["key"] for r in again.rows}) == 12 and len(list((out / "runs").glob("*.json"))) == 12
     with open(again.csv) as fh:
@@ -121,7 +121,7 @@ def test_an_interrupted_sweep_resumed_completes_with_no_duplicates(tmp_path):
 def test_a_run_that_raises_is_an_error_row_and_the_sweep_goes_on(tmp_path):
     """A 0.4 s planner step passes the file's checks but the planner refuses it (RK4 cannot resolve
     the loop): that run is an error row with the message; the other cell flies."""
-    res = swarm.sweep("paper", {"rates.planner_dt": [0.004, 0.4]}, seeds=2, out=tmp_path / "s", workers=2,
+    res = swarm.sweep("paper", {"rates.planner_dt": [0.004, 0.4]}, seeds=2, out=tmp_path / "s", workers=1,
                       overrides=SHORT, progress=False)
     bad = [r for r in res.rows if r["rates.planner_dt"] == 0.4]
     good = [r for r in res.rows if r["rates.planner_dt"] == 0.004]

@@ -9,7 +9,9 @@ also keeps, keyed by their content (never by position in the grid):
 * the drone model, keyed by its file and the file's modification time;
 * the compiled MuJoCo scene, keyed by the corridor, the drone, the start positions and the physics
   step: each run flies a copy of its model (``mj_copyModel``), so a run that changes the
-  model's options (the wind on a drone file with its own air) never reaches the next.
+  model's options (the wind on a drone file with its own air) never reaches the next;
+* the fused planner's probed matrices, keyed by the closed loop they probe (``swarm.planning.fused``
+  keeps them in any process: a new seed's planner has the same closed loop).
 
 A run whose overrides touch one of these rebuilds that one only. Each cache holds the last
 ``KEEP`` entries. Reuse gives the same numbers as building afresh (the test suite compares a

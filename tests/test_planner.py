@@ -484,3 +484,26 @@ def test_planner_refuses_a_step_its_own_laws_fastest_mode_cannot_resolve(law):
         Planner(fm, ag, g, sch, x0, PlannerConfig(law=law, dt=1.02 * limit))
     assert f"RK4 needs dt <= {limit:.3g} s" in str(e.value)  # the step that would run
     Planner(fm, ag, g, sch, x0, PlannerConfig(law=law, dt=0.98 * limit))
+
+
+def test_a_closed_loops_probes_are_kept_for_the_next_planner_of_the_same_loop():
+    """A sweep builds a planner for each seed: the fused path's matrices are probed once for each
+    closed loop (by what the right-hand side reads), another seed reuses them, other gains are
+    probed afresh, and the kept matrices are the ones a fresh probe gives."""
+    from swarm.planning import fused
+
+    def planner(seed, c2=20.0):
+        fm, ag, g = _paper_gains(4, c2)
+        rng = np.random.default_rng(seed)
+        x0 = rng.normal(size=(7, 12)) + np.hstack([PAPER_R, np.zeros((7, 9))])
+        return Planner(fm, ag, g, _at_rest(4), x0, PlannerConfig(dt=1e-3), rng=rng)
+
+    fused._PROBES.clear()
+    a, b, other = planner(0), planner(1), planner(0, c2=15.0)
+    assert len(fused._PROBES) == 2
+    assert all(x is y for x, y in zip(fused._probed(a), fused._probed(b)))
+    assert not np.array_equal(fused._probed(a)[6], fused._probed(other)[6])  # E: the switching input's map, c2
+    fused._PROBES.clear()
+    fresh = planner(1)
+    for name in ("Phi", "Ks", "Lam", "Gam", "Ginv", "_exo", "Us", "Ur", "Ug"):
+        np.testing.assert_array_equal(getattr(fresh._fused, name), getattr(b._fused, name), err_msg=name)

@@ -7,6 +7,8 @@ matrices and steps with compiled kernels (the same arithmetic as the stage-wise 
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,6 +20,9 @@ if TYPE_CHECKING:
     from .planner import Planner
 
 __all__ = ["FusedRK4"]
+
+_KEEP = 4  # closed loops whose probes a process keeps (a sweep's runs of one cell share theirs)
+_PROBES: OrderedDict[bytes, tuple] = OrderedDict()
 
 PROBES_IN_PYTHON = 6_000  # probes x agents up to which the probes run in Python (paper: 1,470, 90 ms; 6,000: ~0.4 s)
 
@@ -42,33 +47,9 @@ class FusedRK4:
 
     def __init__(self, pl: Planner):
         self.pl = pl
-        N = pl.s.size
-        nl, nf, q = pl.nl, pl.nf, pl.agent.C.shape[0]
+        N, nf = pl.s.size, pl.nf
         S = 3 * nf
-        z_s, z_r, z_n, z_g = np.zeros(N), np.zeros((nl, 3)), np.zeros((pl.n, q)), np.zeros((nf, 3))
-
-        # a small system's probes run the kernels' Python code (``in_python``): 90 ms for paper's
-        # 210, where compiling rhs_into and its helpers on a fresh install takes 5.8 s, and loading
-        # them from numba's cache 0.2 s (unit vectors: each entry one product, the same numbers)
-        compiled = (N + 3 * nl + pl.n * q + S) * pl.n > PROBES_IN_PYTHON
-
-        def probe(kind, size, shape):
-            d, uu, vv = [], [], []
-            for j in range(size):
-                e = np.zeros(size)
-                e[j] = 1.0
-                args = [z_s, z_r, z_n, z_g]
-                args[kind] = e.reshape(shape)
-                ds, u, v = pl._rhs(args[0], args[1], args[2], args[3], compiled=compiled)
-                d.append(ds)
-                uu.append(u.ravel())
-                vv.append(v.ravel())
-            return np.array(d).T, np.array(uu).T, np.array(vv).T
-
-        M, Us, Ks = probe(0, N, (N,))
-        F, Ur, _ = probe(1, 3 * nl, (nl, 3))
-        G, _, _ = probe(2, pl.n * q, (pl.n, q))
-        E, Ug, _ = probe(3, S, (nf, 3))
+        M, Us, Ks, F, Ur, G, E, Ug = _probed(pl)
         h = pl.config.dt
         I = np.eye(N)
         M2 = M @ M
@@ -241,3 +222,50 @@ def _fused_step(s, Tb, x2, x3, x4, C21, C31, C32, C41, C42, C43, Big, Gk, phi, z
 
 
 _input, _implicit_step, _sgn_into, _fused_step = compiled(_input, _implicit_step, _sgn_into, _fused_step)
+
+
+def _probed(pl: Planner) -> tuple:
+    """(M, Us, Ks, F, Ur, G, E, Ug): the right-hand side's matrices, probed with unit vectors,
+    kept for the last ``_KEEP`` closed loops of this process by their content: what the kernel
+    reads (``pl._loop``, the boundary layer). A sweep's runs rebuild their planner for each seed;
+    its closed loop, and so its probes, are the same."""
+    h = hashlib.sha1(repr(pl.config.boundary_layer).encode())
+    for v in pl._loop:
+        h.update(repr((v.shape, v.dtype.str)).encode() + v.tobytes() if isinstance(v, np.ndarray) else repr(v).encode())
+    key = h.digest()
+    if key not in _PROBES:
+        _PROBES[key] = _probe_all(pl)
+        while len(_PROBES) > _KEEP:
+            _PROBES.popitem(last=False)
+    _PROBES.move_to_end(key)
+    return _PROBES[key]
+
+
+def _probe_all(pl: Planner) -> tuple:
+    N, nl, nf, q = pl.s.size, pl.nl, pl.nf, pl.agent.C.shape[0]
+    S = 3 * nf
+    z_s, z_r, z_n, z_g = np.zeros(N), np.zeros((nl, 3)), np.zeros((pl.n, q)), np.zeros((nf, 3))
+
+    # a small system's probes run the kernels' Python code (``in_python``): 90 ms for paper's
+    # 210, where compiling rhs_into and its helpers on a fresh install takes 5.8 s, and loading
+    # them from numba's cache 0.2 s (unit vectors: each entry one product, the same numbers)
+    compiled = (N + 3 * nl + pl.n * q + S) * pl.n > PROBES_IN_PYTHON
+
+    def probe(kind, size, shape):
+        d, uu, vv = [], [], []
+        for j in range(size):
+            e = np.zeros(size)
+            e[j] = 1.0
+            args = [z_s, z_r, z_n, z_g]
+            args[kind] = e.reshape(shape)
+            ds, u, v = pl._rhs(args[0], args[1], args[2], args[3], compiled=compiled)
+            d.append(ds)
+            uu.append(u.ravel())
+            vv.append(v.ravel())
+        return np.array(d).T, np.array(uu).T, np.array(vv).T
+
+    M, Us, Ks = probe(0, N, (N,))
+    F, Ur, _ = probe(1, 3 * nl, (nl, 3))
+    G, _, _ = probe(2, pl.n * q, (pl.n, q))
+    E, Ug, _ = probe(3, S, (nf, 3))
+    return M, Us, Ks, F, Ur, G, E, Ug

@@ -163,6 +163,29 @@ def test_odd_size_that_cannot_be_encoded_exits_2(tmp_path, capsys, size, camera,
     assert not out.exists() and not list(tmp_path.iterdir())
 
 
+def test_the_gl_back_ends_are_probed_once_per_process(monkeypatch):
+    """Choosing the back-end tries each in a child process (0.5 s); a session's second video (or a
+    second choice) asks no child again, whatever the first found."""
+    import subprocess as sp
+
+    from swarm.media import gl
+
+    calls = []
+    run = sp.run
+    monkeypatch.setattr(gl.subprocess, "run", lambda *a, **k: calls.append(a) or run(*a, **k))
+    for var in ("MUJOCO_GL", "PYOPENGL_PLATFORM"):
+        monkeypatch.setenv(var, os.environ.get(var, ""))  # restored after the test: select_gl sets them
+    gl._probe.cache_clear()
+    outcomes = []
+    for _ in range(2):
+        try:
+            outcomes.append(gl.select_gl("auto"))
+        except gl.GLError as exc:
+            outcomes.append(str(exc))
+        outcomes.append(len(calls))
+    assert outcomes[1] >= 1 and outcomes[3] == outcomes[1] and outcomes[0] == outcomes[2]
+
+
 def test_unknown_camera_exits_2(tmp_path, capsys):
     rc = main(["render", "--camera", "fisheye", "-o", str(tmp_path / "x.mp4"), "--duration", "0.1"])
     assert rc == 2

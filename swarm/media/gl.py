@@ -1,7 +1,8 @@
 """Off-screen OpenGL back-end: EGL or OSMesa, chosen before MuJoCo is imported.
 
 ``MUJOCO_GL`` is read once, when ``mujoco`` is first imported, so :func:`select_gl` probes each
-back-end in a child process and sets the variable in this one. Nothing here imports MuJoCo.
+back-end in a child process (once per process: a session's second video does not probe again)
+and sets the variable in this one. Nothing here imports MuJoCo.
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from functools import cache
 
 __all__ = ["GLError", "select_gl", "without_gl"]
 
@@ -17,7 +19,9 @@ class GLError(RuntimeError):
     """No off-screen OpenGL back-end works; the message says what to install."""
 
 
+@cache
 def _probe(backend: str) -> bool:
+    """Whether ``backend`` renders a frame, tried in a child process (0.5 s) once per process."""
     code = (
         "import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"1\"/></worldbody></mujoco>');"
         "r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); r.render()"

@@ -417,9 +417,13 @@ def test_values_past_their_physical_bound_are_refused_naming_the_key(capsys, set
 
 
 def test_counts_a_file_sets_are_bounded(tmp_path, capsys):
-    """Sizes a file sets (physics steps, planner steps of a delay, agents, keyframes) past their bound."""
+    """Sizes a file sets (physics steps, planner steps of a delay, agents, keyframes) past their bound,
+    and a run shorter than one planner step (nothing to fly or log), in physics and planner-only."""
     _refused(capsys, "run", "paper", "--set", "rates.physics_dt=1e-5", "--set", "duration=3600",
              match=r"rates\.physics_dt: 3\.6e\+08 physics steps for the run: at most 5e\+06")
+    for only in ((), ("--planner-only",)):
+        _refused(capsys, "run", "paper", *only, "--set", "duration=0.0004",
+                 match=r"duration: 0\.0004 s is shorter than one planner step \(rates\.planner_dt = 0\.004 s\)")
     _refused(capsys, "run", "paper", "--set", "rates.physics_dt=0.0005", "--set", "rates.planner_dt=0.0005",
              "--set", "rates.tracker_dt=0.0005", "--set", "disturbance.comm.delay=0.6",
              match=r"disturbance\.comm\.delay: must be at most 1000 planner steps")

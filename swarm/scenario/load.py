@@ -90,9 +90,14 @@ def read(root: Reader, path: Path) -> Scenario:
 
 
 def _within_bounds(root: Reader, head: dict, world: dict, rates, disturbance) -> None:
-    """The rules across tables: a run of at most ``MAX_STEPS`` physics steps, and every motor fault
-    within the flight (from the take-off to the end)."""
+    """The rules across tables: a run of at least one planner step and at most ``MAX_STEPS``
+    physics steps, and every motor fault within the flight (from the take-off to the end)."""
     t0, t1 = head["t_start"] - world["takeoff_time"], head["t_start"] + head["duration"]
+    if 0 < head["duration"] < rates.planner_dt:  # nothing to plan, fly or log (0: the design computes it)
+        raise root.err(
+            "duration",
+            f"{head['duration']:g} s is shorter than one planner step (rates.planner_dt = {rates.planner_dt:g} s)",
+        )
     steps = (head["duration"] + world["takeoff_time"]) / rates.physics_dt
     if steps > MAX_STEPS:
         raise root.err(

@@ -50,7 +50,7 @@ def header(root: Reader, path: Path, design: bool = False) -> dict:
             float,
             check=up_to(MAX_DURATION, "s", strict_low=True),
             default_text='required (computed with maneuver.design = "auto")',
-            doc="s, length of the run from t_start",
+            doc="s, length of the run from t_start (at least one planner step, rates.planner_dt)",
         )
     )
     noise = root.get(

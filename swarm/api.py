@@ -180,9 +180,6 @@ def fly(
     MuJoCo's warnings during the flight (an unstable simulation) are one line of ``notes``.
     """
     _scenario_arg(scenario)
-    from .world.loop import compile_ahead  # the world loads MuJoCo: only when flying
-
-    compile_ahead()  # a fresh install: the loop's kernels compile while the run sets itself up
     drone_path = None if drone is None else rules.path_arg(drone, "drone")
     progress = rules.flag(progress, "progress")
     timeout = None if timeout is None else rules.TIMEOUT(timeout)
@@ -192,15 +189,22 @@ def fly(
     if drone_path is not None:
         sc = replace(sc, drone=drone_path.resolve())
     check_flight(sc)
-    gains = build.make_gains(sc)
-    check_planner(sc, gains)
-    sim = build.make_sim(sc, visual=False, gains=gains)  # nobody renders this flight
-    if ref_dir is not None:
-        from .fleet import PolynomialFeed
+    from .world import warmup
+    from .world.loop import compile_ahead
 
-        sim.feed = PolynomialFeed(sc, ref_dir)
-        sim.plan = sim.feed.initial
-    return flight_of(sc, sim, progress=progress, timeout=timeout, port=port)
+    compile_ahead()  # a fresh install: the loop's kernels compile while the run sets itself up
+    try:
+        gains = build.make_gains(sc)
+        check_planner(sc, gains)
+        sim = build.make_sim(sc, visual=False, gains=gains)  # nobody renders this flight
+        if ref_dir is not None:
+            from .fleet import PolynomialFeed
+
+            sim.feed = PolynomialFeed(sc, ref_dir)
+            sim.plan = sim.feed.initial
+        return flight_of(sc, sim, progress=progress, timeout=timeout, port=port)
+    finally:
+        warmup.cancel()  # refused or failed before the loop waited for it: no process left compiling
 
 
 def flight_of(

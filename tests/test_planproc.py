@@ -67,6 +67,35 @@ def test_the_log_keeps_no_view_of_the_planners_chunks(paper, process):
         sim.close()
 
 
+@pytest.mark.parametrize("fail_at", [150, 400])
+def test_a_planner_that_fails_late_is_raised_where_the_planner_in_the_loop_would_raise_it(paper, fail_at):
+    """The planner runs up to two chunks ahead of a slow loop (an observer that takes its time):
+    its failure in the planner's process reaches the loop only after every chunk before it is
+    flown, at the same step as with the planner in the loop's process."""
+    import time
+
+    def fly(process: bool) -> list:
+        sim = _sim(replace(paper, duration=3.0))
+        step, calls, seen = sim.planner.step, [], []
+
+        def failing_step():
+            calls.append(1)
+            if len(calls) > fail_at:
+                raise FloatingPointError("the state is not finite")
+            step()
+
+        def observer(t, *_):
+            seen.append(t)
+            time.sleep(0.005)
+
+        sim.planner.step = failing_step
+        with pytest.raises(FloatingPointError):
+            loop.simulate(sim, planner_process=process, observer=observer)
+        return seen
+
+    assert fly(True) == fly(False)
+
+
 def test_a_planner_that_fails_in_its_process_raises_its_exception_in_the_loop(paper):
     sim = _sim(replace(paper, duration=2.0))
     step, calls = sim.planner.step, []

@@ -224,6 +224,30 @@ def test_a_fresh_installs_first_flight_compiles_the_loops_kernels_beside_its_set
     assert error == flown_here.metrics.max_tracking_error_m
 
 
+def test_a_flight_refused_after_its_compile_started_leaves_no_process_compiling(tmp_path):
+    """A run the planner refuses (a 0.4 s step its RK4 cannot resolve), after the loop's kernels
+    began compiling in a second process, stops that process: nothing is left running."""
+    from swarm.world.planproc import _cores
+
+    if not sys.platform.startswith("linux") or _cores() < 2:
+        pytest.skip("not Linux, or one core: nothing is compiled ahead")
+    code = """
+        import json, multiprocessing as mp
+        import swarm
+        from swarm.world import warmup
+        sc = swarm.load_scenario("paper", overrides={"rates.planner_dt": 0.4, "rates.tracker_dt": 0.4})
+        started = []
+        start = warmup.start
+        warmup.start = lambda kernels: (start(kernels), started.append(bool(warmup._running)))
+        try:
+            swarm.fly(sc)
+        except swarm.ScenarioError as exc:
+            print(json.dumps([started, "too long" in str(exc), [p.name for p in mp.active_children()]]))
+    """
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    assert json.loads(_python(code, env, tmp_path).splitlines()[-1]) == [[True], True, []]
+
+
 @pytest.mark.slow
 def test_a_flight_compiles_each_kernel_once(tmp_path):
     """A paper flight (the fused planner) and a swarm70 flight (the sparse implicit planner) in one

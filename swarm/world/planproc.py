@@ -105,13 +105,12 @@ class ProcessFeed:
         die_with_parent()
         if os.getppid() != self._parent:  # the parent died before the signal was asked for
             os._exit(1)
-        done, j = 0, 0
+        done, j, holding = 0, 0, False  # holding: this chunk's slot is acquired
         try:
             while done < self._count:
                 ch = feed.chunk()
-                while not self._free.acquire(timeout=_WAIT):
-                    if os.getppid() != self._parent:
-                        os._exit(1)
+                self._wait_free()
+                holding = True
                 row = self._ring[j % SLOTS]
                 steps = len(ch.t)
                 arrays = (ch.t, ch.after_t, ch.refs, ch.x, ch.u, ch.after_x, ch.after_u, ch.after_sigma)
@@ -119,17 +118,25 @@ class ProcessFeed:
                     view[...] = value
                 row[0], row[1] = _OK, steps
                 self._full.release()
-                done, j = done + steps, j + 1
+                done, j, holding = done + steps, j + 1, False
         except BaseException as exc:  # to the loop, which raises it as it is (a RuntimeWarning made an
             # error by the CLI stays one: its one line, exit 2)
             blob = _pickled(exc, traceback.format_exc())
             at = self._message_at
             self._buf[at : at + 8] = len(blob).to_bytes(8, "little")
             self._buf[at + 8 : at + 8 + len(blob)] = blob
-            self._ring[j % SLOTS, 0] = _FAILED  # the loop waits for this slot next: a free one
+            if not holding:  # the failed chunk's slot, once the loop has read what it held: the loop
+                self._wait_free()  # flies every chunk before the failure, as in one process
+            self._ring[j % SLOTS, 0] = _FAILED
             self._full.release()
             os._exit(1)
         os._exit(0)  # no atexit handlers or finalizers of the parent's objects in the fork
+
+    def _wait_free(self) -> None:
+        """(The planner's process) wait for a free slot; leave if the loop's process has died."""
+        while not self._free.acquire(timeout=_WAIT):
+            if os.getppid() != self._parent:
+                os._exit(1)
 
     def next(self) -> Interval:
         """The next planner step's interval (copies: the slot is free for the planner again)."""

@@ -1,7 +1,7 @@
 """The physics loop's kernels compiled beside a run's set-up, on a fresh install.
 
 On an empty numba cache the tracker's kernel takes about 3 s to compile, and the loop asks for it
-only once the scenario's checks, the gains, the planner and the scene are built. :func:`start`
+only once the gains, the planner and the scene are built. :func:`start`
 forks a process that compiles it, and the loop's crossing check, into numba's cache meanwhile
 (``swarm.world.loop.compile_ahead``); :func:`wait`, before the loop's first step, waits for that
 process, and the loop's own call then loads the kernels from the cache (the same code, the same
@@ -18,7 +18,7 @@ import os
 from ..compiled import compile_for
 from .planproc import die_with_parent, forkable
 
-__all__ = ["start", "wait"]
+__all__ = ["start", "wait", "cancel"]
 
 _running: list = []  # the compiling process, while it runs
 
@@ -56,3 +56,13 @@ def wait() -> None:
     """Wait for the compiling process, if one runs (its kernels are then in numba's cache)."""
     while _running:
         _running.pop().join()
+
+
+def cancel() -> None:
+    """Stop the compiling process, if one still runs (a run refused before its loop): nothing is
+    left compiling, and numba's cache holds no half-written entry (it renames each into place)."""
+    while _running:
+        proc = _running.pop()
+        if proc.is_alive():
+            proc.terminate()
+        proc.join()

@@ -69,7 +69,7 @@ class FlightLog:
 
     def arrays(self) -> dict:
         """The logged arrays, each stacked once (the rows are released as they go, so the log is
-        held twice only one key at a time), and the running metrics from them."""
+        held twice only one key at a time), and the metrics from them."""
         out = {}
         for rows in (self.rows, self.extra):
             for k in list(rows):
@@ -84,11 +84,12 @@ class FlightLog:
         at a time would give them (the squared errors summed row by row, in order)."""
         sim = self.sim
         n = sim.n
-        on = pos[t >= sim.sc.t_start]
-        e = np.linalg.norm(on - ref[t >= sim.sc.t_start], axis=2)  # (T', N)
+        on = t >= sim.sc.t_start
+        e = np.linalg.norm(pos[on] - ref[on], axis=2)  # (T', N)
+        err_sq = 0.0
         for row in (e**2).sum(axis=1):
-            self.err_sq += float(row)
-        self.cnt = n * len(e)
+            err_sq += float(row)
+        self.err_sq, self.cnt = err_sq, n * len(e)
         if len(e):
             self.err_max = float(e.max())
             np.maximum(self.err_drone, e.max(axis=0), out=self.err_drone)

@@ -8,7 +8,7 @@ loop copies each chunk out whole and reads its intervals in order (a slot and a 
 interval cost ``paper`` a quarter of its loop). The numbers are the same as in one process: the
 same planner calls in the same order, the same products, with the loop's one BLAS thread (the
 fork inherits the limit). The planner is a quarter to a third of the loop: ``paper`` flies at
-72x real time instead of 36x, 1,000 drones at 1.8x instead of 1.4x.
+88x real time instead of 36x, 1,000 drones at 1.9x instead of 1.4x.
 
 :func:`use_process` says when: on Linux with a second core, from a process that runs one thread
 (another thread could hold a lock at the fork: a live view's server, a notebook's kernel) and is

@@ -1,7 +1,7 @@
 """The linter, the formatter and the type checker, as pyproject.toml configures them, find nothing in the package.
 
 Both run from the repository root, the way a developer runs ``ruff check swarm`` and ``mypy``;
-a failure shows their report. mypy takes about 15 s on a cold cache, well under a second warm.
+a failure shows their report. mypy takes about 7 s on a cold cache, well under a second warm.
 """
 
 import subprocess

@@ -3,7 +3,9 @@
 ``main(argv) -> int`` is the ``swarm`` command; tests call it directly. Exit status: 0 success, 1 the run completed but missed its success criteria, 2 bad input
 (one line on stderr naming the problem, never a traceback).
 The parser is built in ``swarm.cli_parser`` and the command bodies live in ``swarm.commands``; this
-module maps each subcommand to its body and every refusal to one line.
+module maps each subcommand to its body and every refusal to one line. ``swarm.commands`` (and with
+it numpy, numba, scipy and MuJoCo) is imported only once a subcommand runs: ``--help``,
+``--version`` and usage errors answer in a tenth of a second.
 """
 
 from __future__ import annotations
@@ -11,26 +13,11 @@ from __future__ import annotations
 import os
 import sys
 import warnings
+from collections.abc import Callable
 
 from .cli_parser import build_parser as _parser  # docs/hooks/generated.py walks swarm.cli._parser()
-from .commands import check_report as check_report  # re-exported: the --json report, as swarm.cli named it
-from .commands import (
-    cmd_bench,
-    cmd_check,
-    cmd_design,
-    cmd_export,
-    cmd_plot,
-    cmd_render,
-    cmd_run,
-    cmd_scenarios,
-    cmd_scene,
-    cmd_sweep,
-    cmd_track,
-    cmd_view,
-)
-from .commands import default_run_dir as default_run_dir  # re-exported: tests import it from here
-from .commands import one_line as _one_line
 from .errors import SwarmError
+from .errors import one_line as _one_line
 from .media.gl import GLError, without_gl
 
 __all__ = ["main", "entry"]
@@ -84,20 +71,32 @@ def entry() -> None:
     os._exit(rc)
 
 
-_COMMANDS = {
-    "scenarios": cmd_scenarios,
-    "check": cmd_check,
-    "run": cmd_run,
-    "design": cmd_design,
-    "scene": cmd_scene,
-    "track": cmd_track,
-    "render": cmd_render,
-    "plot": cmd_plot,
-    "view": cmd_view,
-    "export": cmd_export,
-    "sweep": cmd_sweep,
-    "bench": cmd_bench,
-}
+def _command(name: str) -> Callable[..., int]:
+    """``swarm.commands.cmd_NAME``, imported when the subcommand runs."""
+
+    def run(args) -> int:
+        with warnings.catch_warnings():  # a library's warning at import is not the input's numerical failure
+            warnings.simplefilter("ignore")
+            from . import commands
+
+        return getattr(commands, f"cmd_{name}")(args)
+
+    return run
+
+
+_NAMES = ("scenarios", "check", "run", "design", "scene", "track", "render", "plot", "view", "export", "sweep", "bench")
+_COMMANDS = {name: _command(name) for name in _NAMES}
+
+
+def __getattr__(name: str):
+    """``check_report`` (the ``--json`` report) and ``default_run_dir``, re-exported from
+    ``swarm.commands`` on first use."""
+    if name in ("check_report", "default_run_dir"):
+        from . import commands
+
+        return getattr(commands, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 if __name__ == "__main__":  # pragma: no cover
     entry()

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import build, scenario
 from .api import check, check_flight, design, designed_toml, fly, plan
-from .errors import UsageError
+from .errors import UsageError, one_line
 from .io import atomic_path, output_dir, output_file, to_plain, write_json, write_npz
 from .media.gl import select_gl
 
@@ -41,12 +41,6 @@ __all__ = [
     "default_run_dir",
     "one_line",
 ]
-
-
-def one_line(exc: BaseException) -> str:
-    """An exception's message on one line (a multi-line library message, joined); its type's name if empty."""
-    text = " ".join(str(exc).split())
-    return text if text else type(exc).__name__
 
 
 def cmd_scenarios(args) -> int:

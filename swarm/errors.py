@@ -4,7 +4,7 @@ This module imports nothing, so every layer may use it without reaching into ano
 refusal's message names the thing and the reason in one line; the CLI prints it and exits 2.
 """
 
-__all__ = ["SwarmError", "UsageError", "PlannerError", "ScenarioError"]
+__all__ = ["SwarmError", "UsageError", "PlannerError", "ScenarioError", "one_line"]
 
 
 class SwarmError(ValueError):
@@ -22,3 +22,9 @@ class PlannerError(SwarmError):
 
 class ScenarioError(SwarmError):
     """A scenario cannot be run as written; the message is ``FILE: key: reason``."""
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (a multi-line library message, joined); its type's name if empty."""
+    text = " ".join(str(exc).split())
+    return text if text else type(exc).__name__

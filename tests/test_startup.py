@@ -66,6 +66,23 @@ def test_the_console_scripts_run_loads_no_gl_back_end_nor_kd_tree_and_render_sti
     assert (tmp_path / "c.mp4").stat().st_size > 0
 
 
+def test_help_version_and_usage_errors_import_neither_numba_scipy_nor_mujoco():
+    """`swarm --help`, `--version`, a subcommand's `--help` and a usage error print at once (0.15 s,
+    was 0.6 s): the command bodies, and the libraries they fly with, are imported only once a
+    subcommand runs (numpy, 0.06 s, checks the arguments)."""
+    code = ("import sys; sys.argv = ['swarm', *sys.argv[1:]]\n"
+            "from swarm.cli import main\n"
+            "try:\n    sys.exit(main())\n"
+            "finally:\n    print(sorted(m for m in ('numba', 'scipy', 'mujoco', 'swarm.commands')"
+            " if m in sys.modules), file=sys.stderr)\n")
+    for args, rc in ((["--help"], 0), (["--version"], 0), (["run", "--help"], 0), (["--bogus"], 2),
+                     (["run", "--order", "x"], 2)):
+        r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120)
+        assert r.returncode == rc and r.stderr.splitlines()[-1] == "[]", (args, r.stderr[-1000:])
+    r = subprocess.run([sys.executable, "-c", code, "scenarios"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "swarm.commands" in r.stderr.splitlines()[-1]  # a subcommand that runs
+
+
 def test_import_swarm_and_a_run_load_no_heavy_library(cache_env, tmp_path):
     """`import swarm` loads nothing heavy; `swarm run` (physics and planner-only) with its gains in the
     cache loads neither cvxpy, Dask, matplotlib nor imageio; a cache miss is the only thing that

@@ -4,6 +4,12 @@ submitted and each row written as it arrives, with the progress on stderr.
 The runs go to a ``LocalCluster`` of worker processes (one thread each) or to an existing
 scheduler. A worker that dies is replaced and its run retried ``RETRIES`` more times; a run that
 still fails becomes an error row.
+
+The local workers fork from a server process that has imported what every run imports (numpy,
+scipy, numba, MuJoCo and the package: ``PRELOAD``), where the platform has one (``forkserver``):
+a worker starts in a tenth of a second instead of importing them again (about 1 s of CPU each).
+The server starts with a process's first sweep and serves its later ones, and so its workers
+see the environment variables of that moment.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ import os
 import socket
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from . import rules
@@ -19,9 +26,10 @@ from .errors import UsageError
 from .io import write_json
 from .sweep_worker import fly_row
 
-__all__ = ["RETRIES", "Progress", "reachable", "fly_all"]
+__all__ = ["RETRIES", "PRELOAD", "Progress", "reachable", "fly_all"]
 
 RETRIES = 2  # a run whose worker died is tried this many more times
+PRELOAD = ("distributed", "swarm.build", "swarm.world.loop", "swarm.sweep_worker")  # imported once, by the server
 
 
 class Progress:
@@ -69,6 +77,25 @@ def reachable(scheduler: object) -> str:
     return str(scheduler).strip()
 
 
+@contextmanager
+def _forked_workers():
+    """Dask's local workers forked from a server process that holds ``PRELOAD`` (the platform's
+    ``forkserver``), while in this block; Dask's default (a fresh interpreter each) without one."""
+    import multiprocessing as mp
+
+    import dask
+
+    if "forkserver" not in mp.get_all_start_methods():
+        yield
+        return
+    from distributed.utils import get_mp_context
+
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+        get_mp_context()  # Dask sets its own preload list once per process; this one replaces it
+        mp.get_context("forkserver").set_forkserver_preload(list(PRELOAD))
+        yield
+
+
 def _connect(workers: int | None, scheduler: str | None):
     """A Dask client of ``scheduler``, or of a new LocalCluster of ``workers`` processes (default:
     the machine's cores); (client, the cluster to close or None). A UsageError if neither starts."""
@@ -107,6 +134,11 @@ def fly_all(
 ) -> dict:
     """Submit the runs and write each row as it arrives; a run that dies with its workers
     ``RETRIES + 1`` times, or that never answers, becomes an error row. The rows by run key."""
+    with _forked_workers():
+        return _submit_all(sc, flown, todo, folder, workers, scheduler, timeout, bar)
+
+
+def _submit_all(sc, flown, todo, folder, workers, scheduler, timeout, bar) -> dict:
     from distributed import as_completed
 
     client, cluster = _connect(workers, scheduler)

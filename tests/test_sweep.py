@@ -235,6 +235,25 @@ def test_a_resume_over_damaged_run_files_flies_them_again_and_every_run_counts_o
         _same_metrics(row, swarm.fly(sc, seed=row["seed"]).metrics)
 
 
+@pytest.mark.skipif(sys.platform == "win32", reason="no forkserver")
+def test_the_local_workers_fork_from_a_server_that_has_imported_what_a_run_needs():
+    """A local worker starts with MuJoCo, numba and the physics loop imported (forked from the
+    server that imported them once), not as a fresh interpreter importing them again."""
+    from swarm import sweep_cluster
+
+    def imported():
+        return sorted(m for m in ("mujoco", "numba", "swarm.world.loop", "swarm.build") if m in sys.modules)
+
+    with sweep_cluster._forked_workers():
+        client, cluster = sweep_cluster._connect(1, None)
+        try:
+            (got,) = client.run(imported).values()
+        finally:
+            client.close()
+            cluster.close()
+    assert got == ["mujoco", "numba", "swarm.build", "swarm.world.loop"]
+
+
 def test_a_worker_keeps_what_runs_share_and_rebuilds_what_their_overrides_touch(monkeypatch):
     """In one worker process: a second seed reuses the scenario, the gains and the scene; a wind
     (a disturbance) reuses the gains and the scene; a wider opening rebuilds the scene only. The

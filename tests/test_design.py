@@ -261,19 +261,18 @@ def test_70_drones_fly_a_designed_corridor_with_two_openings():
 
 
 @pytest.mark.render
-def test_render_designs_the_maneuver_first(tmp_path):
-    """`swarm render` on a scenario with design = "auto" (in a fresh interpreter: MUJOCO_GL is fixed
-    at import) draws the designed flight."""
-    import subprocess
-    import sys
+def test_render_designs_the_maneuver_first(tmp_path, monkeypatch):
+    """`swarm render` on a scenario with design = "auto" draws the designed flight."""
+    import os
+
     from swarm.media.gl import _probe
     if not (_probe("egl") or _probe("osmesa")):
         pytest.skip("no off-screen GL back-end on this machine")
+    for var in ("MUJOCO_GL", "PYOPENGL_PLATFORM"):  # the back-end's choice sets them here: put back after
+        monkeypatch.setenv(var, os.environ.get(var, ""))
     out = tmp_path / "designed.gif"
-    code = ("import sys; from swarm.cli import main; sys.exit(main(['render', 'paper_design', '-o', "
-            f"r'{out}', '--width', '160', '--height', '90', '--fps', '4', '--duration', '2']))")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
+    assert main(["render", "paper_design", "-o", str(out), "--width", "160", "--height", "90", "--fps", "4",
+                 "--duration", "2"]) == 0
     import imageio.v3 as iio
     frames = iio.imread(out)
     assert frames.shape[0] == 8 and frames.std() > 5.0

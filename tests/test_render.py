@@ -1,10 +1,12 @@
-"""Off-screen rendering (each back-end in a subprocess: MUJOCO_GL is fixed at import) and figures."""
+"""Off-screen rendering and figures. MUJOCO_GL is fixed when MuJoCo is imported: a frame of each
+back-end is drawn in a subprocess, and each video by the worker process the renderer spawns."""
 
+import io
 import json
 import os
-import pickle
 import subprocess
 import sys
+from contextlib import contextmanager, redirect_stdout
 from pathlib import Path
 
 import numpy as np
@@ -40,38 +42,43 @@ def test_backend_renders_a_frame_that_is_not_blank(backend):
     assert std > 5.0  # a corridor, not a uniform colour
 
 
+@contextmanager
+def _gl_env():
+    """Choosing the back-end sets MUJOCO_GL and PYOPENGL_PLATFORM in this process (a video's frames
+    are drawn by a worker process it spawns, which reads them): put back afterwards."""
+    saved = {var: os.environ.get(var) for var in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    try:
+        yield
+    finally:
+        for var, value in saved.items():
+            if value is None:
+                os.environ.pop(var, None)
+            else:
+                os.environ[var] = value
+
+
 def _render_cli(out: Path, *args: str, stdout: bool = False):
-    """`swarm render -o OUT ARGS` in a fresh interpreter (the GL back-end is fixed at import); its frames
-    (and what it printed)."""
-    code = f"import sys; from swarm.cli import main; sys.exit(main(['render', '-o', r'{out}', *{list(args)!r}]))"
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
+    """`swarm render -o OUT ARGS`; its frames (and what it printed)."""
+    printed = io.StringIO()
+    with _gl_env(), redirect_stdout(printed):
+        rc = main(["render", "-o", str(out), *args])
+    assert rc == 0
     import imageio.v3 as iio
-    return (iio.imread(out), r.stdout) if stdout else iio.imread(out)
-
-
-RENDER = """
-import pickle, sys
-from pathlib import Path
-from swarm import scenario
-from swarm.media.gl import select_gl
-select_gl("auto")
-from swarm.media.render import render_scenario
-from swarm.build import make_sim
-res = render_scenario(scenario.load(sys.argv[1]), Path(sys.argv[2]), make_sim=make_sim, progress=False,
-                      **eval(sys.argv[3]))
-pickle.dump(res, open(sys.argv[2] + ".pkl", "wb"))
-"""
+    return (iio.imread(out), printed.getvalue()) if stdout else iio.imread(out)
 
 
 def _render_api(out: Path, name: str, **options):
-    """render_scenario(NAME, OUT, **options) in a fresh interpreter: (frames, its result with ``visibility``)."""
-    r = subprocess.run([sys.executable, "-c", RENDER, name, str(out), repr(options)], capture_output=True, text=True,
-                       timeout=300, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
+    """render_scenario(NAME, OUT, **options): (frames, its result with ``visibility``)."""
+    from swarm import scenario
+    from swarm.build import make_sim
+    from swarm.media.gl import select_gl
+    from swarm.media.render import render_scenario
+
+    with _gl_env():
+        select_gl("auto")
+        res = render_scenario(scenario.load(name), out, make_sim=make_sim, progress=False, **options)
     import imageio.v3 as iio
-    with open(f"{out}.pkl", "rb") as f:
-        return iio.imread(out), pickle.load(f)
+    return iio.imread(out), res
 
 
 def _wall_boxes(name: str) -> list[tuple[np.ndarray, np.ndarray, str]]:
@@ -205,8 +212,6 @@ def test_interrupted_write_leaves_no_file(tmp_path):
 
 @pytest.mark.slow
 def test_plot_writes_every_figure(tmp_path):
-    from dataclasses import replace
-    from swarm import scenario
     from swarm.media.plots import FIGURES
     # a short physics run of the paper scenario
     assert main(["run", "--out", str(tmp_path / "run"), "--quiet"]) in (0, 1)

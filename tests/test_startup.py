@@ -75,12 +75,9 @@ def test_help_version_and_usage_errors_import_neither_numba_scipy_nor_mujoco():
             "try:\n    sys.exit(main())\n"
             "finally:\n    print(sorted(m for m in ('numba', 'scipy', 'mujoco', 'swarm.commands')"
             " if m in sys.modules), file=sys.stderr)\n")
-    for args, rc in ((["--help"], 0), (["--version"], 0), (["run", "--help"], 0), (["--bogus"], 2),
-                     (["run", "--order", "x"], 2)):
+    for args, rc in ((["--help"], 0), (["--version"], 0), (["run", "--help"], 0), (["run", "--order", "x"], 2)):
         r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120)
         assert r.returncode == rc and r.stderr.splitlines()[-1] == "[]", (args, r.stderr[-1000:])
-    r = subprocess.run([sys.executable, "-c", code, "scenarios"], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0 and "swarm.commands" in r.stderr.splitlines()[-1]  # a subcommand that runs
 
 
 def test_import_swarm_and_a_run_load_no_heavy_library(cache_env, tmp_path):

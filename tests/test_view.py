@@ -214,8 +214,18 @@ def _wait_for(page, what: str, until, timeout: float = 60.0):
         page.wait_for_timeout(250)
 
 
-def _shot(page) -> bytes:
-    page.wait_for_timeout(1500)  # two frames drawn with the new pose and camera
+FRAMES = """() => new Promise((done) => {
+  let left = 3;
+  const next = () => (--left ? requestAnimationFrame(next) : done());
+  requestAnimationFrame(next);
+})"""  # three frames drawn: what the page was told is on screen
+
+
+def _shot(page, settle_s: float = 0.0) -> bytes:
+    """The canvas once the page has drawn three frames (after ``settle_s``: what a live server sent
+    reaches the page first)."""
+    page.wait_for_timeout(1000 * settle_s)
+    page.evaluate(FRAMES)
     return page.locator("canvas").first.screenshot()
 
 
@@ -305,15 +315,15 @@ def test_the_live_view_shows_the_flight_in_a_browser(runs):
         assert "hold shape" in text and "tracking error 0.0" in text
         for client in live.server.get_clients().values():
             client.camera.position, client.camera.look_at = THROUGH_SLIT
-        red, blue = _blobs(_shot(page))
+        red, blue = _blobs(_shot(page, settle_s=0.5))
         assert (len(red), len(blue)) == (4, 3), (red, blue)
         live.camera.value = "top"
         k = int(np.searchsorted(r.t, 3.75 + 1e-9)) - 1
         live.observe(r.t[k] + 1.0 / DISPLAY_HZ, r.pos[k], r.quat[k], r.targets[k])  # the follow camera moves
-        at_slit = _blobs(_shot(page))
+        at_slit = _blobs(_shot(page, settle_s=0.5))
         stops[3.75].set()
         assert _wait_for(page, "document.body.textContent", lambda s: f"t = {frame(8.5):.2f} s" in s)
-        at_window = _blobs(_shot(page))
+        at_window = _blobs(_shot(page, settle_s=0.5))
         assert len(at_window[0]) + len(at_window[1]) >= 6
         assert np.ptp(_rows(at_window)) < 0.15 * np.ptp(_rows(at_slit)), (at_slit, at_window)
         stops[8.5].set()  # and on: the time advances

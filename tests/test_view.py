@@ -211,7 +211,7 @@ def _wait_for(page, what: str, until, timeout: float = 60.0):
         value = page.evaluate(what)
         if until(value) or time.perf_counter() > t_end:
             return value
-        page.wait_for_timeout(250)
+        page.wait_for_timeout(100)
 
 
 FRAMES = """() => new Promise((done) => {

@@ -122,10 +122,15 @@ def test_a_run_past_its_timeout_leaves_no_planner_process(paper):
     assert not mp.active_children()
 
 
-def test_the_planner_stays_in_the_loops_process_from_a_thread_and_with_comm_faults(paper):
+def test_the_planner_stays_in_the_loops_process_on_busy_cores_from_a_thread_and_with_comm_faults(paper,
+                                                                                                monkeypatch):
     sim = _sim(replace(paper, duration=1.0))
     feed = sim._feed(loop.PLAN_AHEAD)
-    assert use_process(feed) == (len(os.sched_getaffinity(0)) >= 2)
+    cores = len(os.sched_getaffinity(0))
+    monkeypatch.setattr(os, "getloadavg", lambda: (float(cores), 0.0, 0.0))
+    assert not use_process(feed)  # other work fills the cores: a second process would only compete
+    monkeypatch.setattr(os, "getloadavg", lambda: (cores - 0.5, 0.0, 0.0))
+    assert use_process(feed) == (cores >= 2)
     seen = []
     worker = threading.Thread(target=lambda: seen.append(use_process(feed)))
     worker.start()

@@ -10,11 +10,14 @@ same planner calls in the same order, the same products, with the loop's one BLA
 fork inherits the limit). The planner is a quarter to a third of the loop: ``paper`` flies at
 88x real time instead of 36x, 1,000 drones at 1.9x instead of 1.4x.
 
-:func:`use_process` says when: on Linux with a second core, from a process that runs one thread
-(another thread could hold a lock at the fork: a live view's server, a notebook's kernel) and is
-not itself a worker (a sweep's workers already fill the cores), and without communication faults
-(their statistics live in the planner, which the loop then never steps); elsewhere the planner
-stays in the loop's process. The planner's process ends with the loop's, however that ends.
+:func:`use_process` says when: on Linux with a second core to spare (the last minute's load
+average below the cores less a quarter: where other work fills the cores, parallel tests or other
+jobs, a second process only competes with it, for 6 % more CPU in ``paper`` and 30 % in
+``swarm70``), from a process that runs one thread (another thread could hold a lock at the fork: a
+live view's server, a notebook's kernel) and is not itself a worker (a sweep's workers already fill
+the cores), and without communication faults (their statistics live in the planner, which the loop
+then never steps); elsewhere the planner stays in the loop's process. The planner's process ends
+with the loop's, however that ends.
 """
 
 from __future__ import annotations
@@ -61,9 +64,17 @@ def forkable() -> bool:
     )
 
 
+def _core_to_spare() -> bool:
+    """Whether the last minute's load average leaves this machine a core to spare."""
+    try:
+        return os.getloadavg()[0] < _cores() - 0.25
+    except OSError:  # no load average here
+        return True
+
+
 def use_process(feed: PlanFeed) -> bool:
     """Whether the planner behind ``feed`` should step in a second process (module docstring)."""
-    return feed.planner.comm is None and forkable()
+    return feed.planner.comm is None and forkable() and _core_to_spare()
 
 
 class ProcessFeed:

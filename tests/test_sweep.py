@@ -33,6 +33,17 @@ def test_wilson_interval_golden_values():
     assert wilson_interval(10, 20) == pytest.approx((0.2993, 0.7007), abs=1e-4)
     assert wilson_interval(20, 20) == pytest.approx((0.8389, 1.0), abs=1e-4)
     assert wilson_interval(0, 0) == (0.0, 1.0)
+    for n in range(1, 60):  # the rate itself lies inside, to the bit, at 0 and at n successes too
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
+
+
+def test_the_figure_of_a_sweep_whose_runs_all_fail_or_all_pass_is_drawn(tmp_path):
+    from swarm.sweep_plot import sweep_figure
+    for ok, runs in ((0, 6), (10, 10)):
+        cell = {"values": {}, "runs": runs, "errors": 0, "successes": ok, "success_rate": ok / runs}
+        assert sweep_figure([], [cell], tmp_path / f"{ok}.png").stat().st_size > 1000
+        cells = [{**cell, "values": {"noise": v}} for v in (0.0, 0.01)]
+        assert sweep_figure(["noise"], cells, tmp_path / f"{ok}-curve.png").stat().st_size > 1000
 
 
 def test_vary_values_are_read_as_toml():

@@ -8,8 +8,9 @@ still fails becomes an error row.
 The local workers fork from a server process that has imported what every run imports (numpy,
 scipy, numba, MuJoCo and the package: ``PRELOAD``), where the platform has one (``forkserver``):
 a worker starts in a tenth of a second instead of importing them again (about 1 s of CPU each).
-The server starts with a process's first sweep and serves its later ones, and so its workers
-see the environment variables of that moment.
+The server starts with a process's first sweep and serves its later ones: the variables that
+libraries read at import (``NUMBA_*``, ``OMP_*``, ``MUJOCO_GL``) are those of that moment, while
+``SWARM_CACHE_DIR``, read at each run, is passed to each sweep's workers as it is then.
 """
 
 from __future__ import annotations
@@ -18,10 +19,11 @@ import os
 import socket
 import sys
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 from . import rules
+from .cache import CACHE_ENV
 from .errors import UsageError
 from .io import write_json
 from .sweep_worker import fly_row
@@ -113,6 +115,8 @@ def _connect(workers: int | None, scheduler: str | None):
             threads_per_worker=1,
             dashboard_address=None,
             silence_logs=logging.ERROR,
+            preload=["swarm.sweep_worker"],  # its dask_setup: a worker leaves Ctrl-C to the client
+            env={CACHE_ENV: os.environ.get(CACHE_ENV, "")},  # read at each run: the caller's now ("": unset)
         )
         return Client(cluster), cluster
     except (OSError, TimeoutError, ValueError) as exc:
@@ -134,7 +138,7 @@ def fly_all(
 ) -> dict:
     """Submit the runs and write each row as it arrives; a run that dies with its workers
     ``RETRIES + 1`` times, or that never answers, becomes an error row. The rows by run key."""
-    with _forked_workers():
+    with nullcontext() if scheduler else _forked_workers():
         return _submit_all(sc, flown, todo, folder, workers, scheduler, timeout, bar)
 
 

@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from .scenario import Scenario
     from .world.loop import SwarmSim
 
-__all__ = ["fly_row", "flatten", "KEEP"]
+__all__ = ["fly_row", "flatten", "dask_setup", "KEEP"]
 
 KEEP = 8  # entries per cache
 _CACHES: dict[str, OrderedDict] = {}
@@ -129,3 +129,12 @@ def fly_row(tables: dict, path: str, seed: int, timeout: float | None) -> dict:
         row = {"error": f"{type(exc).__name__}: {text}" if text else type(exc).__name__}
     row["run_wall_s"] = time.perf_counter() - t0
     return row
+
+
+def dask_setup(worker) -> None:
+    """Dask calls this in each local worker at its start (the cluster preloads this module): a
+    worker ignores Ctrl-C, which a terminal sends its whole process group. The client's own
+    interrupt closes the cluster; the workers printed a traceback each before."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -107,19 +107,20 @@ def test_a_resumed_sweep_runs_only_what_is_missing_and_duplicates_nothing(tmp_pa
 
 @pytest.mark.slow
 def test_an_interrupted_sweep_resumed_completes_with_no_duplicates(tmp_path):
-    """`swarm sweep` stopped by Ctrl-C (SIGINT) after a few runs, then started again with the same
-    --out: it flies only the rest, and results.csv has each run once."""
+    """`swarm sweep` stopped by Ctrl-C (SIGINT to its process group) after a few runs: one line,
+    exit 130. Started again with the same --out, it flies only the rest, and results.csv has each
+    run once."""
     out = tmp_path / "s"
     args = [sys.executable, "-m", "swarm.cli", "sweep", "paper", "--vary", "noise=0,0.01", "--seeds", "4", "--out",
             str(out), "--workers", "2", "--set", "duration=3", "--quiet"]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     t0 = time.time()
     while time.time() - t0 < 120 and len(list((out / "runs").glob("*.json"))) < 2 and proc.poll() is None:
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: to the command and its workers
     _, err = proc.communicate(timeout=120)
     done = len(list((out / "runs").glob("*.json")))
-    assert proc.returncode == 130 and "interrupted" in err, err
+    assert proc.returncode == 130 and err == "swarm sweep: interrupted\n", err  # no worker's traceback
     assert 2 <= done < 8 and not (out / "results.csv").exists()
     assert main(["sweep", "paper", "--vary", "noise=0,0.01", "--seeds", "4", "--out", str(out), "--workers", "2",
                  "--set", "duration=3", "--quiet"]) == 0
@@ -247,22 +248,28 @@ def test_a_resume_over_damaged_run_files_flies_them_again_and_every_run_counts_o
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="no forkserver")
-def test_the_local_workers_fork_from_a_server_that_has_imported_what_a_run_needs():
+def test_the_local_workers_fork_from_a_server_that_has_imported_what_a_run_needs(tmp_path, monkeypatch):
     """A local worker starts with MuJoCo, numba and the physics loop imported (forked from the
-    server that imported them once), not as a fresh interpreter importing them again."""
+    server that imported them once), not as a fresh interpreter importing them again; a later
+    sweep's workers, forked from the same server, still read the gains cache the caller names now."""
     from swarm import sweep_cluster
 
-    def imported():
-        return sorted(m for m in ("mujoco", "numba", "swarm.world.loop", "swarm.build") if m in sys.modules)
+    def seen():
+        modules = sorted(m for m in ("mujoco", "numba", "swarm.world.loop", "swarm.build") if m in sys.modules)
+        return modules, os.environ.get("SWARM_CACHE_DIR")
 
-    with sweep_cluster._forked_workers():
-        client, cluster = sweep_cluster._connect(1, None)
-        try:
-            (got,) = client.run(imported).values()
-        finally:
-            client.close()
-            cluster.close()
-    assert got == ["mujoco", "numba", "swarm.build", "swarm.world.loop"]
+    got = []
+    for folder in ("first", "second"):
+        monkeypatch.setenv("SWARM_CACHE_DIR", str(tmp_path / folder))
+        with sweep_cluster._forked_workers():
+            client, cluster = sweep_cluster._connect(1, None)
+            try:
+                got.extend(client.run(seen).values())
+            finally:
+                client.close()
+                cluster.close()
+    modules = ["mujoco", "numba", "swarm.build", "swarm.world.loop"]
+    assert got == [(modules, str(tmp_path / "first")), (modules, str(tmp_path / "second"))]
 
 
 def test_a_worker_keeps_what_runs_share_and_rebuilds_what_their_overrides_touch(monkeypatch):

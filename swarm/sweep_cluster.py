@@ -19,7 +19,7 @@ import os
 import socket
 import sys
 import time
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from pathlib import Path
 
 from . import rules
@@ -80,16 +80,16 @@ def reachable(scheduler: object) -> str:
 
 
 @contextmanager
-def _forked_workers():
-    """Dask's local workers forked from a server process that holds ``PRELOAD`` (the platform's
-    ``forkserver``), while in this block; Dask's default (a fresh interpreter each) without one."""
+def _forked_workers(local: bool):
+    """While in this block, Dask's ``local`` workers fork from a server process that holds
+    ``PRELOAD`` (the platform's ``forkserver``); elsewhere (a running scheduler's workers, no
+    forkserver) nothing changes."""
     import multiprocessing as mp
 
-    import dask
-
-    if "forkserver" not in mp.get_all_start_methods():
+    if not local or "forkserver" not in mp.get_all_start_methods():
         yield
         return
+    import dask
     from distributed.utils import get_mp_context
 
     with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
@@ -138,34 +138,30 @@ def fly_all(
 ) -> dict:
     """Submit the runs and write each row as it arrives; a run that dies with its workers
     ``RETRIES + 1`` times, or that never answers, becomes an error row. The rows by run key."""
-    with nullcontext() if scheduler else _forked_workers():
-        return _submit_all(sc, flown, todo, folder, workers, scheduler, timeout, bar)
-
-
-def _submit_all(sc, flown, todo, folder, workers, scheduler, timeout, bar) -> dict:
     from distributed import as_completed
 
-    client, cluster = _connect(workers, scheduler)
-    rows: dict = {}
-    try:
-        (folder / "runs").mkdir(parents=True, exist_ok=True)
-        futures = {}
-        for ci, _, seed, key in todo:
-            fut = client.submit(
-                fly_row, flown[ci], str(sc.path), seed, timeout, key=f"swarm-run-{key}", retries=RETRIES, pure=False
-            )
-            futures[fut] = key
-        for fut in as_completed(futures):
-            key = futures[fut]
-            try:
-                row = fut.result()
-            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the run killed its workers
-                row = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}", "run_wall_s": None}
-            write_json(folder / "runs" / f"{key}.json", {**row, "key": key})
-            rows[key] = row
-            bar.tick()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    return rows
+    with _forked_workers(local=not scheduler):  # to the end: a dead worker's replacement forks too
+        client, cluster = _connect(workers, scheduler)
+        rows: dict = {}
+        try:
+            (folder / "runs").mkdir(parents=True, exist_ok=True)
+            futures = {}
+            for ci, _, seed, key in todo:
+                fut = client.submit(
+                    fly_row, flown[ci], str(sc.path), seed, timeout, key=f"swarm-run-{key}", retries=RETRIES, pure=False
+                )
+                futures[fut] = key
+            for fut in as_completed(futures):
+                key = futures[fut]
+                try:
+                    row = fut.result()
+                except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the run killed its workers
+                    row = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}", "run_wall_s": None}
+                write_json(folder / "runs" / f"{key}.json", {**row, "key": key})
+                rows[key] = row
+                bar.tick()
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        return rows

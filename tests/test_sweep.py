@@ -261,7 +261,7 @@ def test_the_local_workers_fork_from_a_server_that_has_imported_what_a_run_needs
     got = []
     for folder in ("first", "second"):
         monkeypatch.setenv("SWARM_CACHE_DIR", str(tmp_path / folder))
-        with sweep_cluster._forked_workers():
+        with sweep_cluster._forked_workers(local=True):
             client, cluster = sweep_cluster._connect(1, None)
             try:
                 got.extend(client.run(seen).values())

@@ -46,15 +46,10 @@ def test_backend_renders_a_frame_that_is_not_blank(backend):
 def _gl_env():
     """Choosing the back-end sets MUJOCO_GL and PYOPENGL_PLATFORM in this process (a video's frames
     are drawn by a worker process it spawns, which reads them): put back afterwards."""
-    saved = {var: os.environ.get(var) for var in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
-    try:
+    with pytest.MonkeyPatch.context() as mp:
+        for var in ("MUJOCO_GL", "PYOPENGL_PLATFORM"):
+            mp.setenv(var, os.environ.get(var, ""))
         yield
-    finally:
-        for var, value in saved.items():
-            if value is None:
-                os.environ.pop(var, None)
-            else:
-                os.environ[var] = value
 
 
 def _render_cli(out: Path, *args: str, stdout: bool = False):

@@ -272,6 +272,43 @@ def test_the_local_workers_fork_from_a_server_that_has_imported_what_a_run_needs
     assert got == [(modules, str(tmp_path / "first")), (modules, str(tmp_path / "second"))]
 
 
+async def _heartbeat_to_a_gone_scheduler(dask_worker):
+    """In a worker: its heartbeat when the scheduler has gone; what the worker logs."""
+    import logging
+
+    class Gone:
+        async def heartbeat_worker(self, **_):
+            raise OSError("the scheduler has closed")
+
+    seen = []
+    handler = logging.Handler()
+    handler.emit = lambda record: seen.append(record.getMessage())
+    logger = logging.getLogger("distributed.worker")
+    logger.addHandler(handler)
+    scheduler, dask_worker.scheduler = dask_worker.scheduler, Gone()
+    try:
+        await dask_worker.heartbeat()
+        logger.error("any other error")
+    finally:
+        dask_worker.scheduler = scheduler
+        logger.removeHandler(handler)
+    return seen
+
+
+@pytest.mark.parametrize("preload", [["swarm.sweep_worker"], []])
+def test_a_local_worker_does_not_log_a_heartbeat_to_the_scheduler_its_caller_is_closing(preload):
+    """A local cluster's scheduler closes before its workers do, and a heartbeat in between used
+    to print a traceback at the end of a sweep (seen on an interrupted one). A sweep's workers
+    leave that one out and log every other error; workers without the preload still log it."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=1, processes=True, threads_per_worker=1, dashboard_address=None,
+                      preload=preload) as cluster, Client(cluster) as client:
+        (seen,) = client.run(_heartbeat_to_a_gone_scheduler).values()
+    heartbeat = "Failed to communicate with scheduler during heartbeat."
+    assert seen == (["any other error"] if preload else [heartbeat, "any other error"])
+
+
 def test_a_worker_keeps_what_runs_share_and_rebuilds_what_their_overrides_touch(monkeypatch):
     """In one worker process: a second seed reuses the scenario, the gains and the scene; a wind
     (a disturbance) reuses the gains and the scene; a wider opening rebuilds the scene only. The

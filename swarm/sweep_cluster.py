@@ -15,11 +15,12 @@ libraries read at import (``NUMBA_*``, ``OMP_*``, ``MUJOCO_GL``) are those of th
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import sys
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 from . import rules
@@ -98,11 +99,26 @@ def _forked_workers(local: bool):
         yield
 
 
+@contextmanager
+def _dask_silent():
+    """Dask's loggers say nothing inside (and are as they were after): what the client, the
+    scheduler and the nannies log while an abandoned sweep closes (keys they could not gather,
+    comms closed under them) is noise after the one line that says why it stopped."""
+    names = ["distributed", *(n for n in logging.root.manager.loggerDict if n.startswith("distributed."))]
+    loggers = [logging.getLogger(n) for n in names]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
+
+
 def _connect(workers: int | None, scheduler: str | None):
     """A Dask client of ``scheduler``, or of a new LocalCluster of ``workers`` processes (default:
     the machine's cores); (client, the cluster to close or None). A UsageError if neither starts."""
-    import logging
-
     from distributed import Client, LocalCluster
 
     cluster = None
@@ -143,6 +159,7 @@ def fly_all(
     with _forked_workers(local=not scheduler):  # to the end: a dead worker's replacement forks too
         client, cluster = _connect(workers, scheduler)
         rows: dict = {}
+        abandoned = True  # until every row is in: interrupted, or a row that could not be written
         try:
             (folder / "runs").mkdir(parents=True, exist_ok=True)
             futures = {}
@@ -160,8 +177,10 @@ def fly_all(
                 write_json(folder / "runs" / f"{key}.json", {**row, "key": key})
                 rows[key] = row
                 bar.tick()
+            abandoned = False
         finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            with _dask_silent() if abandoned else nullcontext():
+                client.close()
+                if cluster is not None:
+                    cluster.close()
         return rows

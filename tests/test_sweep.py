@@ -272,6 +272,47 @@ def test_the_local_workers_fork_from_a_server_that_has_imported_what_a_run_needs
     assert got == [(modules, str(tmp_path / "first")), (modules, str(tmp_path / "second"))]
 
 
+@pytest.mark.parametrize("interrupted", [True, False])
+def test_what_dask_logs_while_an_interrupted_sweep_closes_is_not_shown(tmp_path, monkeypatch, interrupted):
+    """Closing a sweep stopped by Ctrl-C, the scheduler may log the keys it could no longer
+    gather: after "swarm sweep: interrupted" that was a stray traceback. Dask's loggers are
+    silent while such a sweep closes, and as they were after it; a sweep that ends is closed as
+    it always was, its loggers heard."""
+    import logging
+
+    import distributed
+
+    from swarm import sweep_cluster
+
+    seen = []
+    handler = logging.Handler(logging.ERROR)  # what a sweep's cluster shows (silence_logs=ERROR)
+    handler.emit = lambda record: seen.append(record.getMessage())
+    logging.getLogger("distributed").addHandler(handler)
+    close = distributed.Client.close
+
+    def noisy_close(client, *args, **kwargs):
+        logging.getLogger("distributed.scheduler").error("Couldn't gather keys")
+        logging.getLogger("distributed.client").error("Stream is closed")
+        return close(client, *args, **kwargs)
+
+    monkeypatch.setattr(distributed.Client, "close", noisy_close)
+    if interrupted:
+        monkeypatch.setattr(sweep_cluster.Progress, "tick", lambda self: (_ for _ in ()).throw(KeyboardInterrupt))
+    levels = {n: logging.getLogger(n).level for n in ("distributed", "distributed.scheduler", "distributed.client")}
+    try:
+        if interrupted:
+            with pytest.raises(KeyboardInterrupt):
+                swarm.sweep("paper", {"noise": [0.0]}, seeds=2, out=tmp_path / "s", workers=1, overrides=ONE_SECOND,
+                            progress=False)
+        else:
+            swarm.sweep("paper", {"noise": [0.0]}, seeds=1, out=tmp_path / "s", workers=1, overrides=ONE_SECOND,
+                        progress=False)
+    finally:
+        logging.getLogger("distributed").removeHandler(handler)
+    assert {n: logging.getLogger(n).level for n in levels} == levels
+    assert set(seen) == (set() if interrupted else {"Couldn't gather keys", "Stream is closed"})
+
+
 async def _heartbeat_to_a_gone_scheduler(dask_worker):
     """In a worker: its heartbeat when the scheduler has gone; what the worker logs."""
     import logging

@@ -96,7 +96,25 @@ def _forked_workers(local: bool):
     with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
         get_mp_context()  # Dask sets its own preload list once per process; this one replaces it
         mp.get_context("forkserver").set_forkserver_preload(list(PRELOAD))
+        _start_server_deaf_to_ctrl_c()
         yield
+
+
+def _start_server_deaf_to_ctrl_c() -> None:
+    """Start the forkserver (if it is not running) with SIGINT blocked, which it inherits, and the
+    workers it forks. Python's server ignores SIGINT only once it has imported its preload, so a
+    terminal's Ctrl-C in a sweep's first second killed it with a traceback. A Ctrl-C while the
+    server spawns reaches this process when the signal is unblocked, a moment later. The
+    resource tracker starts first: its own start unblocks SIGINT when done."""
+    import signal
+    from multiprocessing import forkserver, resource_tracker
+
+    resource_tracker.ensure_running()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 @contextmanager
@@ -116,30 +134,56 @@ def _dask_silent():
             lg.setLevel(level)
 
 
+def _local_cluster(workers: int | None):
+    """A new LocalCluster of ``workers`` processes (default: the machine's cores). It starts in a
+    thread of its own: a Ctrl-C while it starts (about a second) then waits for it and closes it,
+    where an interrupted constructor left its half-started workers to the interpreter's exit
+    (and the leaked semaphores' warning on stderr)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from distributed import LocalCluster
+
+    kwargs = dict(
+        n_workers=workers or os.cpu_count() or 1,
+        processes=True,
+        threads_per_worker=1,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+        preload=["swarm.sweep_worker"],  # its dask_setup: a worker leaves Ctrl-C to the client
+        env={CACHE_ENV: os.environ.get(CACHE_ENV, "")},  # read at each run: the caller's now ("": unset)
+    )
+    with ThreadPoolExecutor(1, thread_name_prefix="swarm-cluster") as pool:
+        started = pool.submit(LocalCluster, **kwargs)
+        try:
+            return started.result()
+        except KeyboardInterrupt:
+            with _dask_silent():
+                if started.exception() is None:
+                    started.result().close()
+            raise
+
+
 def _connect(workers: int | None, scheduler: str | None):
     """A Dask client of ``scheduler``, or of a new LocalCluster of ``workers`` processes (default:
     the machine's cores); (client, the cluster to close or None). A UsageError if neither starts."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     cluster = None
     try:
         if scheduler:
             return Client(scheduler, timeout="10s"), None
-        cluster = LocalCluster(
-            n_workers=workers or os.cpu_count() or 1,
-            processes=True,
-            threads_per_worker=1,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-            preload=["swarm.sweep_worker"],  # its dask_setup: a worker leaves Ctrl-C to the client
-            env={CACHE_ENV: os.environ.get(CACHE_ENV, "")},  # read at each run: the caller's now ("": unset)
-        )
+        cluster = _local_cluster(workers)
         return Client(cluster), cluster
     except (OSError, TimeoutError, ValueError) as exc:
         if cluster is not None:
             cluster.close()
         where = f"--scheduler {scheduler}" if scheduler else "the local cluster"
         raise UsageError(f"{where}: cannot start the sweep's workers ({' '.join(str(exc).split())})") from None
+    except KeyboardInterrupt:
+        if cluster is not None:
+            with _dask_silent():
+                cluster.close()
+        raise
 
 
 def fly_all(

@@ -131,21 +131,21 @@ def fly_row(tables: dict, path: str, seed: int, timeout: float | None) -> dict:
     return row
 
 
-def _not_a_heartbeat_to_a_closed_scheduler(record) -> bool:
-    return not record.getMessage().startswith("Failed to communicate with scheduler during heartbeat")
-
-
 def dask_setup(worker) -> None:
     """Dask calls this in each local worker at its start (the cluster preloads this module).
 
     * A worker ignores Ctrl-C, which a terminal sends its whole process group: the client's own
       interrupt closes the cluster (each worker printed a traceback before).
-    * A worker does not log a heartbeat that finds the scheduler gone. A local cluster's scheduler
-      lives in the caller's process, so that happens only while the caller closes it, between the
-      scheduler's end and the worker's order to close: a traceback on stderr at the end of a
-      finished or interrupted sweep, on a busy machine."""
+    * A worker's Dask loggers show their critical messages only. What a run or a worker's death
+      has to say comes back as the run's row (``fly_row`` catches a run's errors; a worker that
+      dies is a ``KilledWorker`` after its retries), and the errors a local worker logs besides
+      are its connections closing under it: the caller's process holds the scheduler and closes
+      it a moment before its workers, at the end of a sweep and at a Ctrl-C. On a busy machine
+      each could print a traceback after the sweep's last line (a heartbeat that finds the
+      scheduler gone, a result the client no longer takes)."""
     import logging
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    logging.getLogger("distributed.worker").addFilter(_not_a_heartbeat_to_a_closed_scheduler)
+    for name in ["distributed", *(n for n in logging.root.manager.loggerDict if n.startswith("distributed."))]:
+        logging.getLogger(name).setLevel(logging.CRITICAL)

@@ -106,6 +106,50 @@ def test_a_resumed_sweep_runs_only_what_is_missing_and_duplicates_nothing(tmp_pa
 
 
 @pytest.mark.slow
+def test_a_sweep_interrupted_while_its_workers_start_says_one_line_and_leaves_no_process(tmp_path):
+    """Ctrl-C (SIGINT to the process group) the moment the workers' server has started, while it
+    imports and the cluster waits for it: one line, exit 130, and no process of the sweep left.
+    The server used to die with a traceback, and the half-started cluster leaked semaphores."""
+    import psutil
+
+    args = [sys.executable, "-m", "swarm.cli", "sweep", "paper", "--vary", "noise=0,0.01", "--seeds", "2", "--out",
+            str(tmp_path / "s"), "--workers", "2", "--set", "duration=1", "--quiet"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    me, t0 = psutil.Process(proc.pid), time.time()
+
+    def server_started():
+        try:
+            return any("forkserver" in " ".join(c.cmdline()) for c in me.children())
+        except psutil.Error:
+            return False
+    while time.time() - t0 < 60 and proc.poll() is None and not server_started():
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and err == "swarm sweep: interrupted\n", err
+    t0 = time.time()
+    while time.time() - t0 < 10 and _alive_in_group(proc.pid):
+        time.sleep(0.1)
+    assert not _alive_in_group(proc.pid)
+
+
+def _rows_written(out) -> int:
+    """The run files under their final names (not a row being written, ``.KEY.*.json``)."""
+    return sum(not p.name.startswith(".") for p in (out / "runs").glob("*.json"))
+
+
+def _alive_in_group(pgid: int) -> list:
+    import psutil
+
+    def alive(p):
+        try:
+            return os.getpgid(p.pid) == pgid and p.status() != psutil.STATUS_ZOMBIE
+        except (psutil.Error, OSError):
+            return False
+    return [p.pid for p in psutil.process_iter() if alive(p)]
+
+
+@pytest.mark.slow
 def test_an_interrupted_sweep_resumed_completes_with_no_duplicates(tmp_path):
     """`swarm sweep` stopped by Ctrl-C (SIGINT to its process group) after a few runs: one line,
     exit 130. Started again with the same --out, it flies only the rest, and results.csv has each
@@ -115,11 +159,11 @@ def test_an_interrupted_sweep_resumed_completes_with_no_duplicates(tmp_path):
             str(out), "--workers", "2", "--set", "duration=3", "--quiet"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     t0 = time.time()
-    while time.time() - t0 < 120 and len(list((out / "runs").glob("*.json"))) < 2 and proc.poll() is None:
+    while time.time() - t0 < 120 and _rows_written(out) < 2 and proc.poll() is None:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: to the command and its workers
     _, err = proc.communicate(timeout=120)
-    done = len(list((out / "runs").glob("*.json")))
+    done = _rows_written(out)
     assert proc.returncode == 130 and err == "swarm sweep: interrupted\n", err  # no worker's traceback
     assert 2 <= done < 8 and not (out / "results.csv").exists()
     assert main(["sweep", "paper", "--vary", "noise=0,0.01", "--seeds", "4", "--out", str(out), "--workers", "2",
@@ -291,8 +335,9 @@ def test_what_dask_logs_while_an_interrupted_sweep_closes_is_not_shown(tmp_path,
     close = distributed.Client.close
 
     def noisy_close(client, *args, **kwargs):
-        logging.getLogger("distributed.scheduler").error("Couldn't gather keys")
-        logging.getLogger("distributed.client").error("Stream is closed")
+        if client.status != "closed":  # not an earlier test's client, closed again as it is collected
+            logging.getLogger("distributed.scheduler").error("Couldn't gather keys")
+            logging.getLogger("distributed.client").error("Stream is closed")
         return close(client, *args, **kwargs)
 
     monkeypatch.setattr(distributed.Client, "close", noisy_close)
@@ -314,7 +359,9 @@ def test_what_dask_logs_while_an_interrupted_sweep_closes_is_not_shown(tmp_path,
 
 
 async def _heartbeat_to_a_gone_scheduler(dask_worker):
-    """In a worker: its heartbeat when the scheduler has gone; what the worker logs."""
+    """In a worker: its heartbeat when the scheduler has gone, a result the client no longer takes,
+    and a critical message; what the worker's Dask loggers pass on (at ERROR and above, as a
+    sweep's cluster shows them)."""
     import logging
 
     class Gone:
@@ -322,14 +369,15 @@ async def _heartbeat_to_a_gone_scheduler(dask_worker):
             raise OSError("the scheduler has closed")
 
     seen = []
-    handler = logging.Handler()
+    handler = logging.Handler(logging.ERROR)
     handler.emit = lambda record: seen.append(record.getMessage())
-    logger = logging.getLogger("distributed.worker")
+    logger = logging.getLogger("distributed")
     logger.addHandler(handler)
     scheduler, dask_worker.scheduler = dask_worker.scheduler, Gone()
     try:
         await dask_worker.heartbeat()
-        logger.error("any other error")
+        logging.getLogger("distributed.worker").error("failed during get data with tcp://127.0.0.1:1 -> None")
+        logging.getLogger("distributed.worker").critical("a critical message")
     finally:
         dask_worker.scheduler = scheduler
         logger.removeHandler(handler)
@@ -337,17 +385,19 @@ async def _heartbeat_to_a_gone_scheduler(dask_worker):
 
 
 @pytest.mark.parametrize("preload", [["swarm.sweep_worker"], []])
-def test_a_local_worker_does_not_log_a_heartbeat_to_the_scheduler_its_caller_is_closing(preload):
-    """A local cluster's scheduler closes before its workers do, and a heartbeat in between used
-    to print a traceback at the end of a sweep (seen on an interrupted one). A sweep's workers
-    leave that one out and log every other error; workers without the preload still log it."""
+def test_a_local_worker_logs_only_dasks_critical_messages(preload):
+    """A local cluster's scheduler closes before its workers do, and the client before either:
+    a heartbeat in between, or a result the client no longer takes, printed a traceback after a
+    sweep's last line (seen on an interrupted one). A sweep's workers show Dask's critical
+    messages only; workers without the preload show the rest too."""
     from distributed import Client, LocalCluster
 
     with LocalCluster(n_workers=1, processes=True, threads_per_worker=1, dashboard_address=None,
                       preload=preload) as cluster, Client(cluster) as client:
         (seen,) = client.run(_heartbeat_to_a_gone_scheduler).values()
-    heartbeat = "Failed to communicate with scheduler during heartbeat."
-    assert seen == (["any other error"] if preload else [heartbeat, "any other error"])
+    errors = ["Failed to communicate with scheduler during heartbeat.",
+              "failed during get data with tcp://127.0.0.1:1 -> None"]
+    assert seen == (["a critical message"] if preload else [*errors, "a critical message"])
 
 
 def test_a_worker_keeps_what_runs_share_and_rebuilds_what_their_overrides_touch(monkeypatch):

@@ -392,8 +392,11 @@ def test_a_local_worker_logs_only_dasks_critical_messages(preload):
     messages only; workers without the preload show the rest too."""
     from distributed import Client, LocalCluster
 
-    with LocalCluster(n_workers=1, processes=True, threads_per_worker=1, dashboard_address=None,
-                      preload=preload) as cluster, Client(cluster) as client:
+    from swarm import sweep_cluster
+
+    with sweep_cluster._forked_workers(local=True), LocalCluster(
+            n_workers=1, processes=True, threads_per_worker=1, dashboard_address=None, preload=preload) as cluster, \
+            Client(cluster) as client:
         (seen,) = client.run(_heartbeat_to_a_gone_scheduler).values()
     errors = ["Failed to communicate with scheduler during heartbeat.",
               "failed during get data with tcp://127.0.0.1:1 -> None"]

@@ -27,7 +27,7 @@ from . import rules
 from .cache import CACHE_ENV
 from .errors import UsageError
 from .io import write_json
-from .sweep_worker import fly_row
+from .sweep_worker import dask_loggers, fly_row
 
 __all__ = ["RETRIES", "PRELOAD", "Progress", "reachable", "fly_all"]
 
@@ -122,8 +122,7 @@ def _dask_silent():
     """Dask's loggers say nothing inside (and are as they were after): what the client, the
     scheduler and the nannies log while an abandoned sweep closes (keys they could not gather,
     comms closed under them) is noise after the one line that says why it stopped."""
-    names = ["distributed", *(n for n in logging.root.manager.loggerDict if n.startswith("distributed."))]
-    loggers = [logging.getLogger(n) for n in names]
+    loggers = dask_loggers()
     levels = [lg.level for lg in loggers]
     for lg in loggers:
         lg.setLevel(logging.CRITICAL + 1)

@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from .scenario import Scenario
     from .world.loop import SwarmSim
 
-__all__ = ["fly_row", "flatten", "dask_setup", "KEEP"]
+__all__ = ["fly_row", "flatten", "dask_setup", "dask_loggers", "KEEP"]
 
 KEEP = 8  # entries per cache
 _CACHES: dict[str, OrderedDict] = {}
@@ -131,6 +131,15 @@ def fly_row(tables: dict, path: str, seed: int, timeout: float | None) -> dict:
     return row
 
 
+def dask_loggers() -> list:
+    """Dask distributed's loggers of this process: its root ``distributed`` (which the loggers
+    made later inherit from) and those that exist now, some with levels of their own."""
+    import logging
+
+    names = ["distributed", *(n for n in logging.root.manager.loggerDict if n.startswith("distributed."))]
+    return [logging.getLogger(n) for n in names]
+
+
 def dask_setup(worker) -> None:
     """Dask calls this in each local worker at its start (the cluster preloads this module).
 
@@ -147,5 +156,5 @@ def dask_setup(worker) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for name in ["distributed", *(n for n in logging.root.manager.loggerDict if n.startswith("distributed."))]:
-        logging.getLogger(name).setLevel(logging.CRITICAL)
+    for logger in dask_loggers():
+        logger.setLevel(logging.CRITICAL)

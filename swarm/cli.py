@@ -46,6 +46,20 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{cmd}: interrupted", file=sys.stderr)
         return 130
+    except ImportError as exc:  # Ctrl-C while a C extension initialises: MuJoCo's "initialization failed"
+        if not _from_an_interrupt(exc):
+            raise
+        print(f"{cmd}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _from_an_interrupt(exc: BaseException | None) -> bool:
+    """Whether a KeyboardInterrupt is in ``exc``'s chain of causes and contexts."""
+    while exc is not None:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def entry() -> None:

@@ -305,3 +305,26 @@ def test_a_reader_that_leaves_the_pipe_gets_no_traceback():
     p.stdout.close()  # as `swarm scenarios | head -0` would
     err = p.stderr.read()
     assert p.wait(timeout=120) == 1 and "Traceback" not in err and err == ""
+
+
+def test_ctrl_c_while_a_c_extension_initialises_is_an_interrupt_and_other_import_errors_are_not(monkeypatch, capsys):
+    """A Ctrl-C during ``import mujoco`` reaches Python as MuJoCo's "ImportError: initialization
+    failed" with the KeyboardInterrupt as its context: one line and 130, as any Ctrl-C. An import
+    error of its own is a real fault and keeps its traceback."""
+    import swarm.cli as cli
+
+    def interrupted_import(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise ImportError("initialization failed")  # its context: the KeyboardInterrupt
+
+    def broken_import(args):
+        raise ImportError("cannot import name 'x'")
+
+    monkeypatch.setitem(cli._COMMANDS, "scenarios", interrupted_import)
+    assert main(["scenarios"]) == 130
+    assert capsys.readouterr().err == "swarm scenarios: interrupted\n"
+    monkeypatch.setitem(cli._COMMANDS, "scenarios", broken_import)
+    with pytest.raises(ImportError, match="cannot import name"):
+        main(["scenarios"])

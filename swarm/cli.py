@@ -66,9 +66,10 @@ def entry() -> None:
     """The ``swarm`` console script: :func:`main`, then leave without the interpreter's teardown
     (0.27 s of a warm 1.9 s ``swarm run``: LLVM's, MuJoCo's and numpy's objects freed one by one).
     Every file a command writes is closed when it returns; stdout and stderr are flushed here.
-    ``swarm run`` and ``swarm track`` draw nothing (a run's live view is the browser's): their
-    process loads no GL back-end (:func:`swarm.media.gl.without_gl`)."""
-    if sys.argv[1:2] in (["run"], ["track"]):
+    ``swarm run``, ``swarm track`` and ``swarm sweep`` draw nothing (a run's live view is the
+    browser's, a sweep's figure matplotlib's): their processes, a sweep's workers too, load no GL
+    back-end (:func:`swarm.media.gl.without_gl`)."""
+    if sys.argv[1:2] in (["run"], ["track"], ["sweep"]):
         without_gl()
     try:
         rc = main()

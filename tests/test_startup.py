@@ -45,7 +45,7 @@ def _entries(env: dict) -> list[Path]:
 
 
 def test_the_console_scripts_run_loads_no_gl_back_end_nor_kd_tree_and_render_still_draws(tmp_path):
-    """`swarm run` draws nothing, so its process never imports GLFW (0.07 s of every run); a
+    """`swarm run` and `swarm sweep` draw nothing, so they never import GLFW (0.07 s of every run); a
     user's own MUJOCO_GL is kept; `swarm render` still chooses and loads its back-end. A small
     swarm's pairs are measured with numpy: ``scipy.spatial`` (0.06-0.14 s) is not imported."""
     code = "import sys; sys.argv = ['swarm', *sys.argv[1:]]; from swarm.cli import entry; entry()"
@@ -61,6 +61,9 @@ def test_the_console_scripts_run_loads_no_gl_back_end_nor_kd_tree_and_render_sti
     paper = imported(args, env)
     assert "mujoco" in paper and not {"glfw", "scipy.spatial"} & paper
     assert "glfw" in imported(args, {**env, "MUJOCO_GL": "glfw"})  # the user's choice stands
+    sweep = ["sweep", "paper", "--vary", "noise=0", "--seeds", "1", "--workers", "1", "--set", "duration=0.2",
+             "--out", "sw", "--quiet"]
+    assert "glfw" not in imported(sweep, env)  # GLFW's import spawns a Python to read its version
     render = ["render", "--duration", "0.2", "--quality", "fast", "--width", "160", "--height", "120", "-o", "c.mp4"]
     imported(render, env)
     assert (tmp_path / "c.mp4").stat().st_size > 0

@@ -66,10 +66,11 @@ def entry() -> None:
     """The ``swarm`` console script: :func:`main`, then leave without the interpreter's teardown
     (0.27 s of a warm 1.9 s ``swarm run``: LLVM's, MuJoCo's and numpy's objects freed one by one).
     Every file a command writes is closed when it returns; stdout and stderr are flushed here.
-    ``swarm run``, ``swarm track`` and ``swarm sweep`` draw nothing (a run's live view is the
-    browser's, a sweep's figure matplotlib's): their processes, a sweep's workers too, load no GL
-    back-end (:func:`swarm.media.gl.without_gl`)."""
-    if sys.argv[1:2] in (["run"], ["track"], ["sweep"]):
+    Only ``swarm render`` and ``swarm bench`` (its render figures) draw with OpenGL: any other
+    command's processes, a sweep's workers too, load no GL back-end
+    (:func:`swarm.media.gl.without_gl`; a live view and a replay are the browser's, figures
+    matplotlib's). GLFW's import is 0.07 s, and it spawns a Python that reads its version."""
+    if sys.argv[1:2] not in (["render"], ["bench"]):
         without_gl()
     try:
         rc = main()
